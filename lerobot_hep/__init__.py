@@ -1,0 +1,11 @@
+"""lerobot-hep: the Hierarchical Equivariant Policy (ICML 2025) as a LeRobot plugin.
+
+Importing this package registers, without importing anything heavy (no escnn, mujoco or device SDKs):
+the ``hep`` policy config (``--policy.type=hep``) and the ``hep_sim`` env config (``--env.type=hep_sim``).
+LeRobot's CLIs import it through the ``lerobot_policy_hep`` shim.
+"""
+
+from .policy.configuration_hep import HEPConfig
+
+__all__ = ["HEPConfig"]
+__version__ = "0.1.0"

@@ -1,0 +1,211 @@
+"""HEPConfig: the ``--policy.type=hep`` configuration.
+
+Defaults follow the paper (ICML 2025, appendix "Training Detail" and "Voxelization Details"): a 64^3 workspace grid
+with at most 6 points per voxel, C8 equivariance, one point-cloud step and three gripper-state history steps, an
+18-step action horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e-4 with weight decay
+5e-4 (batch 16 is lerobot-train's ``--batch_size``). These are GPU settings; ``configs/hep_cpu.json`` is the small
+preset for CPUs, tests and the quickstart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from .geometry import POSE_LAYOUTS, PoseLayout
+from .keyframes import KeyframeRule
+
+POINT_CLOUD_KEY = "observation.point_cloud"
+CONTROL_MODES = ("open_loop", "closed_loop")
+
+
+@PreTrainedConfig.register_subclass("hep")
+@dataclass
+class HEPConfig(PreTrainedConfig):
+    """Hierarchical Equivariant Policy. Every field has a one-line meaning; groups follow the paper's parts.
+
+    Inputs: ``observation.point_cloud`` ``(N, 6)`` (xyz in metres in the robot-base frame, rgb in [0, 1]) and
+    ``observation.state`` (current end-effector pose in ``action_layout``); output ``action`` (absolute target
+    pose, same layout). See ``geometry.py`` for the exact layouts.
+    """
+
+    # --- Control -------------------------------------------------------------------------------------------------
+    control_mode: str = "closed_loop"  # "closed_loop": next-keyframe target every chunk; "open_loop": keyframe segments
+    n_obs_steps: int = 1  # point-cloud steps the policy sees (the paper uses the current cloud only)
+    n_state_history: int = 3  # gripper-state history steps (current one included) conditioning the low level
+    horizon: int = 18  # actions per denoised chunk
+    n_action_steps: int | None = None  # actions executed per chunk; None: 18 open-loop, 9 closed-loop (paper)
+    action_layout: str = "pose10"  # "pose10" [xyz, rot6d, gripper] or "xyz_gripper" for fixed-orientation robots
+    open_loop_max_segment: int = 64  # longest keyframe segment (steps) an open-loop training sample may cover
+
+    # --- Point cloud and workspace (robot-base frame, metres) ------------------------------------------------------
+    num_points: int = 4096  # points sampled from the cropped cloud per observation
+    workspace_min: tuple[float, float, float] = (0.3, -0.2, -0.02)  # lower corner of the high-level grid
+    workspace_max: tuple[float, float, float] = (0.7, 0.2, 0.38)  # upper corner; x and y extents must be equal
+
+    # --- High level: stacked voxels -> equivariant 3-D U-Net -> keypose heatmap --------------------------------------
+    grid_size: int = 64  # voxels per axis of the workspace grid
+    max_points_per_voxel: int = 6  # points kept per voxel by the stacked-voxel encoder (random subset)
+    group_order: int = 8  # order N of the cyclic group C_N of rotations about z (escnn rot2dOnR3)
+    voxel_feature_fields: int = 8  # regular fields produced per voxel by the stacked-voxel encoder
+    pointnet_hidden_fields: int = 16  # regular fields in the hidden layer of the per-voxel PointNet
+    unet_widths: tuple[int, ...] = (8, 16, 32)  # regular fields per U-Net level (one 2x downsampling per level)
+    keypose_refinement: bool = True  # soft-argmax over the 3x3x3 neighbourhood of the argmax voxel (sub-voxel t_high)
+    high_level_loss_weight: float = 1.0  # weight of L_high in L_high + L_low
+
+    # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
+    local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
+    local_grid_size: int = 32  # voxels per axis of that local cube
+    local_encoder_widths: tuple[int, ...] = (8, 16, 32)  # regular fields per level of the local grid encoder
+    obs_feature_fields: int = 32  # regular fields of the pooled local observation feature
+    denoiser_down_dims: tuple[int, ...] = (128, 256, 512)  # channels per level of the 1-D U-Net (per group element)
+    diffusion_step_embed_dim: int = 128  # sinusoidal timestep embedding size
+    kernel_size: int = 5  # 1-D U-Net convolution kernel
+    n_groups: int = 8  # GroupNorm groups in the 1-D U-Net
+    translation_scale: float = 0.1  # metres that map to 1.0 in the keypose frame (keeps diffusion targets O(1))
+
+    # --- Ablations (paper section 5.4) ------------------------------------------------------------------------------
+    use_equivariance: bool = True  # False: same networks on the trivial group C1, widths multiplied by group_order
+    use_frame_transfer: bool = True  # False: low level works in the workspace frame, the keypose is extra conditioning
+    use_stacked_voxels: bool = True  # False: mean-pooled voxel features instead of the per-voxel PointNet
+
+    # --- Diffusion (diffusers schedulers) ---------------------------------------------------------------------------
+    noise_scheduler_type: str = "DDPM"  # "DDPM" (paper) or "DDIM" (fast sampler)
+    num_train_timesteps: int = 100  # diffusion steps in training
+    num_inference_steps: int | None = None  # sampling steps; None: num_train_timesteps (use ~10 with DDIM)
+    beta_schedule: str = "squaredcos_cap_v2"  # diffusers beta schedule
+    prediction_type: str = "epsilon"  # "epsilon" or "sample"
+    clip_sample: bool = True  # clip denoised samples to +-clip_sample_range
+    clip_sample_range: float = 5.0  # generous: keypose-frame targets far from the keypose exceed 1
+
+    # --- Keyframe discovery (PerAct rule, FIELD_NOTES section 5) ---------------------------------------------------
+    keyframe_gripper_threshold: float = 0.5  # gripper command above this is "closed"
+    keyframe_still_tolerance: float = 2e-3  # metres per step below which the arm is at rest
+    keyframe_stable_steps: int = 2  # steps the gripper must be unchanged before a pause counts
+    keyframe_min_gap: int = 4  # steps after a keyframe in which a pause is not a new keyframe
+
+    # --- Normalization: xyz stays metric (Frame Transfer centres it), gripper min-max from dataset stats -------------
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    # --- Optimisation presets (paper) --------------------------------------------------------------------------------
+    optimizer_lr: float = 1e-4
+    optimizer_betas: tuple[float, float] = (0.95, 0.999)
+    optimizer_eps: float = 1e-8
+    optimizer_weight_decay: float = 5e-4
+    optimizer_grad_clip_norm: float = 10.0
+    scheduler_name: str = "cosine"
+    scheduler_warmup_steps: int = 500
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.control_mode not in CONTROL_MODES:
+            raise ValueError(f"control_mode must be one of {CONTROL_MODES}, got {self.control_mode!r}")
+        if self.action_layout not in POSE_LAYOUTS:
+            raise ValueError(f"action_layout must be one of {sorted(POSE_LAYOUTS)}, got {self.action_layout!r}")
+        if self.n_action_steps is None:
+            self.n_action_steps = self.horizon if self.control_mode == "open_loop" else self.horizon // 2
+        if not 1 <= self.n_action_steps <= self.horizon:
+            raise ValueError(f"n_action_steps must be in [1, horizon={self.horizon}], got {self.n_action_steps}")
+        if self.n_obs_steps != 1:
+            raise ValueError("HEP reads one point-cloud step (n_obs_steps=1); use n_state_history for gripper history")
+        if self.n_state_history < 1:
+            raise ValueError(f"n_state_history must be >= 1, got {self.n_state_history}")
+        lo, hi = self.workspace_min, self.workspace_max
+        if len(lo) != 3 or len(hi) != 3 or any(h <= l for l, h in zip(lo, hi, strict=True)):
+            raise ValueError(f"workspace_min {lo} must be below workspace_max {hi} on every axis")
+        if abs((hi[0] - lo[0]) - (hi[1] - lo[1])) > 1e-9:
+            raise ValueError(
+                "the workspace must be square in x and y (got extents "
+                f"{hi[0] - lo[0]:.3f} x {hi[1] - lo[1]:.3f}) so that rotations about z map the grid onto itself"
+            )
+        if self.group_order != 1 and self.group_order < 3:
+            raise ValueError(f"group_order must be 1 or >= 3 (C2 has no planar irrep), got {self.group_order}")
+        for name in ("grid_size", "local_grid_size"):
+            size, levels = getattr(self, name), len(self.unet_widths if name == "grid_size" else self.local_encoder_widths)
+            if size % 2 ** (levels - 1):
+                raise ValueError(f"{name}={size} must be divisible by 2^(levels-1)={2 ** (levels - 1)}")
+        if self.noise_scheduler_type not in ("DDPM", "DDIM"):
+            raise ValueError(f"noise_scheduler_type must be 'DDPM' or 'DDIM', got {self.noise_scheduler_type!r}")
+        if self.prediction_type not in ("epsilon", "sample"):
+            raise ValueError(f"prediction_type must be 'epsilon' or 'sample', got {self.prediction_type!r}")
+
+    # --- Derived quantities ------------------------------------------------------------------------------------------
+    @property
+    def layout(self) -> PoseLayout:
+        return POSE_LAYOUTS[self.action_layout]
+
+    @property
+    def effective_group_order(self) -> int:
+        """Group the networks are built on: C_N, or C1 for the no-equivariance ablation."""
+        return self.group_order if self.use_equivariance else 1
+
+    def field_count(self, fields: int) -> int:
+        """Regular fields for the chosen group; without equivariance the same channel budget in trivial fields."""
+        return fields if self.use_equivariance else fields * self.group_order
+
+    @property
+    def keyframe_rule(self) -> KeyframeRule:
+        return KeyframeRule(
+            gripper_threshold=self.keyframe_gripper_threshold,
+            still_tolerance=self.keyframe_still_tolerance,
+            stable_steps=self.keyframe_stable_steps,
+            min_gap=self.keyframe_min_gap,
+        )
+
+    # --- LeRobot contract --------------------------------------------------------------------------------------------
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return list(range(1 - self.n_state_history, 1))
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        # Open loop needs the whole segment up to the next keyframe, resampled to `horizon` in the model.
+        steps = self.open_loop_max_segment if self.control_mode == "open_loop" else self.horizon
+        return list(range(steps))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            eps=self.optimizer_eps,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> DiffuserSchedulerConfig:
+        return DiffuserSchedulerConfig(name=self.scheduler_name, num_warmup_steps=self.scheduler_warmup_steps)
+
+    def validate_features(self) -> None:
+        """Check the three features HEP needs, naming the one that is missing or ill-shaped."""
+        dim = self.layout.dim
+        cloud = self.input_features.get(POINT_CLOUD_KEY)
+        if cloud is None:
+            raise ValueError(
+                f"HEP needs a point-cloud input feature '{POINT_CLOUD_KEY}' of shape (N, 6); "
+                f"got inputs {sorted(self.input_features)}"
+            )
+        if len(cloud.shape) != 2 or cloud.shape[1] != 6:
+            raise ValueError(f"'{POINT_CLOUD_KEY}' must have shape (N, 6) [xyz, rgb], got {tuple(cloud.shape)}")
+        state = self.input_features.get(OBS_STATE)
+        if state is None or state.type is not FeatureType.STATE:
+            raise ValueError(f"HEP needs '{OBS_STATE}' (end-effector pose, layout {self.action_layout}) as an input")
+        if tuple(state.shape) != (dim,):
+            raise ValueError(f"'{OBS_STATE}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(state.shape)}")
+        action = self.output_features.get(ACTION)
+        if action is None:
+            raise ValueError(f"HEP needs an '{ACTION}' output feature; got outputs {sorted(self.output_features)}")
+        if tuple(action.shape) != (dim,):
+            raise ValueError(f"'{ACTION}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(action.shape)}")

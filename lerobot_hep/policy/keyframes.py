@@ -1,0 +1,152 @@
+"""Keyframe discovery and the per-frame training targets of HEP's two control modes.
+
+A keyframe is a step where the gripper opens or closes, or where the arm comes to rest with a stable gripper
+(PerAct's ``keypoint_discovery`` rule, FIELD_NOTES section 5), plus the last step of the episode.
+
+* closed loop: at step ``t`` the high level predicts the translation of the next keyframe ``k > t`` and the low level
+  the next ``horizon`` actions (edge-padded at the episode end), both expressed in that keyframe's frame;
+* open loop: the low-level target is the segment ``t .. k`` resampled to ``horizon`` steps (linear interpolation,
+  Hierarchical Diffusion Policy's scheme), so executing it drives the robot to the keyframe.
+
+The keypose of keyframe ``k`` is the translation of the action at ``k`` (the paper's ``t_n`` of ``a_n``).
+Everything here is deterministic; :class:`KeyframeTable` caches the discovered indices next to the dataset.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+
+@dataclass(frozen=True)
+class KeyframeRule:
+    """Parameters of PerAct-style keyframe discovery."""
+
+    gripper_threshold: float = 0.5  # gripper command above this counts as closed
+    still_tolerance: float = 2e-3  # metres per step below which the end effector counts as at rest
+    stable_steps: int = 2  # the gripper must be unchanged this many steps before a pause counts
+    min_gap: int = 4  # steps after a keyframe during which a pause cannot start a new keyframe
+
+
+def discover_keyframes(positions: np.ndarray, gripper: np.ndarray, rule: KeyframeRule = KeyframeRule()) -> list[int]:
+    """Keyframe indices of one episode.
+
+    Args:
+        positions: ``(T, 3)`` end-effector positions (state) in metres.
+        gripper: ``(T,)`` gripper commands in ``[0, 1]``.
+    Returns:
+        Sorted step indices, always ending with ``T - 1``. Invariant to translations and z-rotations of the
+        trajectory (only speeds and gripper changes matter).
+    """
+    positions, gripper = np.asarray(positions, dtype=np.float64), np.asarray(gripper, dtype=np.float64)
+    n = len(positions)
+    if n == 0:
+        raise ValueError("cannot discover keyframes in an empty episode")
+    closed = gripper > rule.gripper_threshold
+    speed = np.zeros(n)
+    speed[1:] = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    keyframes: list[int] = []
+    last = -rule.min_gap - 1
+    for t in range(1, n - 1):
+        changed = closed[t] != closed[t - 1]
+        lo = max(0, t - rule.stable_steps)
+        stable = bool(np.all(closed[lo : t + 2] == closed[t]))
+        # A pause is the first resting step after motion, so one long rest yields one keyframe.
+        paused = speed[t] < rule.still_tolerance and speed[t - 1] >= rule.still_tolerance and stable
+        if changed or (paused and t - last > rule.min_gap):
+            keyframes.append(t)
+            last = t
+    keyframes.append(n - 1)
+    return keyframes
+
+
+def next_keyframe_per_step(keyframes: list[int], length: int) -> np.ndarray:
+    """``(T,)`` index of the first keyframe strictly after each step (the last step maps to itself)."""
+    kf = np.asarray(keyframes)
+    steps = np.arange(length)
+    idx = np.searchsorted(kf, steps, side="right")
+    return kf[np.minimum(idx, len(kf) - 1)]
+
+
+def resample_segments(chunk: Tensor, last: Tensor, horizon: int) -> Tensor:
+    """Linearly resample the first ``last + 1`` steps of each trajectory to ``horizon`` steps, keeping both ends.
+
+    Args:
+        chunk: ``(B, L, D)`` trajectories.
+        last: ``(B,)`` index of each segment's final step (``0 <= last < L``).
+    Returns:
+        ``(B, horizon, D)``. Linear interpolation commutes with rotations and translations, so targets stay
+        equivariant; rotation entries are interpolated component-wise (the network output is re-orthonormalised
+        where a matrix is needed).
+    """
+    pos = torch.linspace(0, 1, horizon, dtype=chunk.dtype, device=chunk.device) * last.unsqueeze(-1).to(chunk.dtype)
+    lo = pos.floor().long().clamp(min=0)
+    hi = torch.minimum(lo + 1, last.unsqueeze(-1))
+    w = (pos - lo.to(pos.dtype)).unsqueeze(-1)
+    take = lambda i: torch.gather(chunk, 1, i.unsqueeze(-1).expand(-1, -1, chunk.shape[-1]))  # noqa: E731
+    return take(lo) * (1 - w) + take(hi) * w
+
+
+class KeyframeTable:
+    """Per-frame keyframe lookup for a whole dataset (global frame index order).
+
+    Built from the dataset's ``observation.state`` (positions) and ``action`` (gripper command, keypose
+    translation) columns. Discovery runs once per dataset and rule; the result is cached as
+    ``<root>/hep_keyframes/<digest>.json`` (the digest covers the rule and the data), so delete that folder, or
+    change the rule, to rediscover.
+    """
+
+    def __init__(self, states: Tensor, actions: Tensor, episode_index: Tensor, rule: KeyframeRule, cache_dir=None):
+        if len(episode_index) and not bool((episode_index[1:] >= episode_index[:-1]).all()):
+            raise ValueError("dataset frames must be stored episode by episode (global index order)")
+        _, lengths = torch.unique_consecutive(episode_index, return_counts=True)
+        starts = (torch.cumsum(lengths, 0) - lengths).tolist()
+        lengths = lengths.tolist()
+        payload = json.dumps([asdict(rule), lengths, float(actions.double().sum()), float(states.double().sum())])
+        cache = Path(cache_dir) / f"{hashlib.sha256(payload.encode()).hexdigest()[:16]}.json" if cache_dir else None
+        if cache is not None and cache.exists():
+            keyframes = json.loads(cache.read_text())["keyframes"]
+        else:
+            keyframes = [
+                discover_keyframes(states[s : s + n, :3].numpy(), actions[s : s + n, -1].numpy(), rule)
+                for s, n in zip(starts, lengths, strict=True)
+            ]
+            if cache is not None:
+                try:
+                    cache.parent.mkdir(parents=True, exist_ok=True)
+                    cache.write_text(json.dumps({"rule": asdict(rule), "keyframes": keyframes}))
+                except OSError as err:  # a read-only dataset still trains; it just rediscovers next time
+                    logging.warning("could not cache keyframes in %s: %s", cache, err)
+        self.keyframes: list[list[int]] = keyframes
+        self.next_keyframe = torch.cat(
+            [torch.from_numpy(next_keyframe_per_step(kf, n)) + s for kf, s, n in zip(keyframes, starts, lengths, strict=True)]
+        )
+        self.keypose = actions[self.next_keyframe, :3].float()
+
+    @classmethod
+    def from_dataset_root(cls, root, rule: KeyframeRule = KeyframeRule()) -> KeyframeTable:
+        """Read the low-dimensional columns of a LeRobot v3 dataset (never its point clouds or videos)."""
+        import pyarrow.parquet as pq
+
+        root = Path(root)
+        files = sorted((root / "data").glob("*/*.parquet"))
+        if not files:
+            raise FileNotFoundError(f"no LeRobot data files under {root / 'data'}")
+        table = pq.read_table([str(f) for f in files], columns=["index", "episode_index", "observation.state", "action"])
+        order = torch.argsort(torch.as_tensor(table.column("index").to_numpy()))
+        if not torch.equal(torch.as_tensor(table.column("index").to_numpy())[order], torch.arange(len(order))):
+            raise ValueError(f"{root}: frame indices are not contiguous from 0")
+        column = lambda name: torch.as_tensor(np.stack(table.column(name).to_numpy(zero_copy_only=False)))[order]  # noqa: E731
+        return cls(column("observation.state"), column("action"), column("episode_index"), rule, root / "hep_keyframes")
+
+    def lookup(self, index: Tensor) -> tuple[Tensor, Tensor]:
+        """For global frame indices ``(B,)``: keypose translations ``(B, 3)`` and steps to that keyframe ``(B,)``."""
+        index = index.long().cpu()
+        return self.keypose[index], self.next_keyframe[index] - index

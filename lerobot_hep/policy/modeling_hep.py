@@ -1,0 +1,348 @@
+"""HEPPolicy: the LeRobot wrapper (queues, keyframe targets) around HEPModel (the two equivariant agents).
+
+    t_high = argmax U-Net(StackedVoxels(cloud))                                      high level, paper eq. (1)
+    a      = tau( denoise( tau(cloud, t_high), tau(states, t_high) ), -t_high )       low level,  paper eq. (2)
+
+Every stage is T(3) x SO(2) equivariant (rotations about the workspace's vertical axis), so the whole policy is.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from diffusers.schedulers.scheduling_ddim import DDIMScheduler
+from diffusers.schedulers.scheduling_ddpm import DDPMScheduler
+from torch import Tensor, nn
+
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.utils import populate_queues
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from .configuration_hep import POINT_CLOUD_KEY, HEPConfig
+from .denoiser import EquivariantConditionalUnet1D
+from .frame_transfer import frame_transfer, inverse_frame_transfer
+from .keyframes import KeyframeTable, resample_segments
+from .stacked_voxel import StackedVoxelEncoder
+from .unet3d import EquivariantGridEncoder, EquivariantUNet3D
+from .voxelize import voxel_center, voxel_index, voxelize
+
+
+class HEPPolicy(PreTrainedPolicy):
+    """Hierarchical Equivariant Policy (Zhao et al., ICML 2025) for ``lerobot-train --policy.type=hep``."""
+
+    config_class = HEPConfig
+    name = "hep"
+
+    def __init__(self, config: HEPConfig, dataset_stats=None, dataset_meta=None, **kwargs):
+        """
+        Args:
+            config: the policy configuration.
+            dataset_stats: unused here (normalization lives in the processor); accepted for LeRobot's factory.
+            dataset_meta: the training dataset's metadata; its ``root`` is where keyframes are discovered.
+        """
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = HEPModel(config)
+        self._dataset_root: Path | None = Path(dataset_meta.root) if getattr(dataset_meta, "root", None) else None
+        self._keyframes: KeyframeTable | None = None
+        self.reset()
+
+    # --- LeRobot API -------------------------------------------------------------------------------------------------
+    def get_optim_params(self):
+        return self.model.parameters()
+
+    def reset(self):
+        """Clear the state history and the action queue; call on ``env.reset()``."""
+        self._queues = {
+            OBS_STATE: deque(maxlen=self.config.n_state_history),
+            ACTION: deque(maxlen=self.config.n_action_steps),
+        }
+
+    def use_keyframes_from(self, root_or_table: str | Path | KeyframeTable) -> None:
+        """Use this dataset (a LeRobot dataset root, or a ready table) for training targets."""
+        if isinstance(root_or_table, KeyframeTable):
+            self._keyframes = root_or_table
+        else:
+            self._dataset_root, self._keyframes = Path(root_or_table), None
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """Training loss ``L_high + L_low`` on a LeRobotDataset batch (needs its ``index`` column)."""
+        if "index" not in batch:
+            raise ValueError("HEP's training targets need the dataset's 'index' column in the batch")
+        keypose, steps_to_keyframe = self._keyframe_table().lookup(batch["index"])
+        keypose, steps_to_keyframe = keypose.to(batch[ACTION].device), steps_to_keyframe.to(batch[ACTION].device)
+        actions = batch[ACTION] if batch[ACTION].dim() == 3 else batch[ACTION].unsqueeze(1)
+        if self.config.control_mode == "open_loop":
+            last = steps_to_keyframe.clamp(max=actions.shape[1] - 1)
+            if bool((steps_to_keyframe >= actions.shape[1]).any()):
+                logging.warning(
+                    "a keyframe segment is longer than open_loop_max_segment=%d steps; it is truncated",
+                    self.config.open_loop_max_segment,
+                )
+            target = resample_segments(actions, last, self.config.horizon)
+        else:
+            target = actions[:, : self.config.horizon]
+        loss_high, loss_low, keypose_error = self.model.compute_loss(
+            batch[POINT_CLOUD_KEY], _state_history(batch[OBS_STATE]), target, keypose
+        )
+        loss = self.config.high_level_loss_weight * loss_high + loss_low
+        return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), "keypose_error_m": keypose_error}
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """``(B, n_action_steps, D)`` absolute actions (normalized gripper) for the observation in ``batch``.
+
+        Uses the state history collected by :meth:`select_action` when there is one, otherwise the batch's
+        ``observation.state`` (``(B, D)`` or ``(B, n_state_history, D)``). ``noise`` ``(B, horizon, D)`` fixes the
+        initial diffusion sample (for reproducibility and equivariance tests).
+        """
+        states = self._states(batch)
+        actions, _ = self.model.generate(batch[POINT_CLOUD_KEY], states, noise=noise)
+        return actions[:, : self.config.n_action_steps]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """One ``(B, D)`` action; a new chunk is predicted whenever the queue of ``n_action_steps`` runs empty."""
+        self._queues = populate_queues(self._queues, {OBS_STATE: batch[OBS_STATE]})
+        if len(self._queues[ACTION]) == 0:
+            self._queues[ACTION].extend(self.predict_action_chunk(batch, noise=noise).transpose(0, 1))
+        return self._queues[ACTION].popleft()
+
+    @torch.no_grad()
+    def predict_keypose(self, batch: dict[str, Tensor]) -> Tensor:
+        """``(B, 3)`` high-level keypose ``t_high`` in the robot-base frame (metres)."""
+        return self.model.keypose(self.model.keypose_logits(batch[POINT_CLOUD_KEY]))
+
+    @torch.no_grad()
+    def keypose_heatmap(self, batch: dict[str, Tensor]) -> Tensor:
+        """``(B, G, G, G)`` keypose probabilities over the workspace grid, indexed (x, y, z) (for visualization)."""
+        logits = self.model.keypose_logits(batch[POINT_CLOUD_KEY])
+        return logits.flatten(1).softmax(-1).reshape(logits.shape)
+
+    # --- helpers -----------------------------------------------------------------------------------------------------
+    def _states(self, batch: dict[str, Tensor]) -> Tensor:
+        if len(self._queues[OBS_STATE]) > 0:
+            return torch.stack(list(self._queues[OBS_STATE]), dim=1)
+        states = _state_history(batch[OBS_STATE])
+        n = self.config.n_state_history
+        if states.shape[1] < n:  # a single observation: repeat it, as the queues do at an episode start
+            states = torch.cat([states[:, :1].expand(-1, n - states.shape[1], -1), states], dim=1)
+        return states[:, -n:]
+
+    def _keyframe_table(self) -> KeyframeTable:
+        if self._keyframes is None:
+            if self._dataset_root is None:
+                raise ValueError(
+                    "HEP discovers keyframes from its training dataset: build the policy with dataset_meta= "
+                    "(lerobot-train does) or call policy.use_keyframes_from(dataset_root)"
+                )
+            self._keyframes = KeyframeTable.from_dataset_root(self._dataset_root, self.config.keyframe_rule)
+        return self._keyframes
+
+
+def _state_history(state: Tensor) -> Tensor:
+    """``(B, D)`` or ``(B, T, D)`` -> ``(B, T, D)``."""
+    return state.unsqueeze(1) if state.dim() == 2 else state
+
+
+# Buffers that hold learned state; escnn's other buffers (sampled filter bases, index maps, change-of-basis
+# matrices, and the filters it expands in eval mode) are rebuilt from the architecture.
+_LEARNED_BUFFERS = ("running_mean", "running_var", "num_batches_tracked")
+
+
+class HEPModel(nn.Module):
+    """The two agents. All positions are metres in the robot-base frame unless a docstring says otherwise.
+
+    Checkpoints hold parameters and normalisation statistics only, identical in train and eval mode; loading
+    weights while in eval mode re-expands escnn's cached filters (FIELD_NOTES section 3).
+    """
+
+    def __init__(self, config: HEPConfig):
+        super().__init__()
+        self.config = config
+        n, fields = config.effective_group_order, config.field_count
+        self.register_buffer("workspace_min", torch.tensor(config.workspace_min, dtype=torch.float32), persistent=False)
+        self.register_buffer("workspace_max", torch.tensor(config.workspace_max, dtype=torch.float32), persistent=False)
+        ws_extent = self.workspace_max - self.workspace_min
+        self.high_encoder = StackedVoxelEncoder(
+            group_order=n,
+            out_fields=fields(config.voxel_feature_fields),
+            hidden_fields=fields(config.pointnet_hidden_fields),
+            extra_channels=3,
+            voxel_size=tuple((ws_extent / config.grid_size).tolist()),
+            stacked=config.use_stacked_voxels,
+        )
+        self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=tuple(map(fields, config.unet_widths)))
+        # Without Frame Transfer the low level sees the whole workspace around its centre instead of a local window.
+        low_extent = torch.full((3,), config.local_window) if config.use_frame_transfer else ws_extent
+        self.register_buffer("local_min", -low_extent / 2, persistent=False)
+        self.register_buffer("local_max", low_extent / 2, persistent=False)
+        self.low_encoder = StackedVoxelEncoder(
+            group_order=n,
+            out_fields=fields(config.voxel_feature_fields),
+            hidden_fields=fields(config.pointnet_hidden_fields),
+            extra_channels=3,
+            voxel_size=tuple((low_extent / config.local_grid_size).tolist()),
+            stacked=config.use_stacked_voxels,
+        )
+        self.low_grid_encoder = EquivariantGridEncoder(
+            self.low_encoder.out_type,
+            widths=tuple(map(fields, config.local_encoder_widths)),
+            out_fields=fields(config.obs_feature_fields),
+            grid_size=config.local_grid_size,
+        )
+        self.denoiser = EquivariantConditionalUnet1D(
+            group_order=n,
+            layout=config.layout,
+            horizon=config.horizon,
+            n_cond_poses=config.n_state_history + (0 if config.use_frame_transfer else 1),
+            obs_feature_fields=fields(config.obs_feature_fields),
+            down_dims=tuple(config.denoiser_down_dims),
+            step_embed_dim=config.diffusion_step_embed_dim,
+            kernel_size=config.kernel_size,
+            n_groups=config.n_groups,
+        )
+        scheduler_cls = DDIMScheduler if config.noise_scheduler_type == "DDIM" else DDPMScheduler
+        self.noise_scheduler = scheduler_cls(
+            num_train_timesteps=config.num_train_timesteps,
+            beta_schedule=config.beta_schedule,
+            clip_sample=config.clip_sample,
+            clip_sample_range=config.clip_sample_range,
+            prediction_type=config.prediction_type,
+        )
+        self._persist_learned_buffers_only()
+        self.register_load_state_dict_post_hook(lambda module, _keys: module._refresh_cached_filters())
+
+    def train(self, mode: bool = True) -> HEPModel:
+        super().train(mode)  # escnn (re)builds its eval-mode filter buffers here
+        self._persist_learned_buffers_only()
+        return self
+
+    def _persist_learned_buffers_only(self) -> None:
+        for module in self.modules():
+            for name in module._buffers:
+                if not name.endswith(_LEARNED_BUFFERS):
+                    module._non_persistent_buffers_set.add(name)
+
+    def _refresh_cached_filters(self) -> None:
+        if not self.training:
+            self.train()
+            self.eval()
+
+    # --- high level ----------------------------------------------------------------------------------------------
+    def keypose_logits(self, cloud: Tensor) -> Tensor:
+        """``(B, N, 6)`` cloud -> ``(B, G, G, G)`` invariant logits over the workspace grid, indexed (x, y, z).
+
+        Equivariant: rotating the cloud by 90 degrees about the workspace axis rotates the logit grid; shifting it
+        by whole voxels shifts the grid.
+        """
+        c = self.config
+        voxels = voxelize(cloud, self.workspace_min, self.workspace_max, c.grid_size, c.max_points_per_voxel)
+        return self.high_unet(self.high_encoder(voxels))
+
+    def keypose(self, logits: Tensor) -> Tensor:
+        """``(B, G, G, G)`` logits -> ``(B, 3)`` t_high: the argmax voxel centre, optionally refined.
+
+        Refinement is a softmax-weighted mean of the voxel centres in the argmax's 3x3x3 neighbourhood: a local,
+        symmetric operation, so it keeps the T(3) x SO(2) equivariance of the argmax.
+        """
+        g = self.config.grid_size
+        flat = logits.flatten(1).argmax(-1)
+        index = torch.stack([flat // (g * g), (flat // g) % g, flat % g], dim=-1)
+        if not self.config.keypose_refinement:
+            return voxel_center(index, self.workspace_min, self.workspace_max, g)
+        offsets = torch.stack(
+            torch.meshgrid(*[torch.arange(-1, 2, device=logits.device)] * 3, indexing="ij"), dim=-1
+        ).reshape(-1, 3)
+        neighbours = index.unsqueeze(1) + offsets  # (B, 27, 3)
+        inside = ((neighbours >= 0) & (neighbours < g)).all(-1)
+        clamped = neighbours.clamp(0, g - 1)
+        b = torch.arange(logits.shape[0], device=logits.device).unsqueeze(1)
+        values = logits[b, clamped[..., 0], clamped[..., 1], clamped[..., 2]].masked_fill(~inside, float("-inf"))
+        weights = values.softmax(-1).unsqueeze(-1)
+        centres = voxel_center(clamped, self.workspace_min, self.workspace_max, g)
+        return (weights * centres).sum(1)
+
+    # --- low level -----------------------------------------------------------------------------------------------
+    def frame_origin(self, keypose: Tensor) -> Tensor:
+        """``(B, 3)`` origin of the low level's frame: the keypose, or the workspace centre without Frame Transfer."""
+        if self.config.use_frame_transfer:
+            return keypose
+        return ((self.workspace_min + self.workspace_max) / 2).expand_as(keypose)
+
+    def to_low_frame(self, poses: Tensor, origin: Tensor) -> Tensor:
+        """Absolute poses ``(B, T, D)`` -> keypose frame, positions divided by ``translation_scale``."""
+        x = frame_transfer(poses, origin)
+        x[..., :3] = x[..., :3] / self.config.translation_scale
+        return x
+
+    def from_low_frame(self, poses: Tensor, origin: Tensor) -> Tensor:
+        """Exact inverse of :meth:`to_low_frame`."""
+        x = poses.clone()
+        x[..., :3] = x[..., :3] * self.config.translation_scale
+        return inverse_frame_transfer(x, origin)
+
+    def low_level_condition(self, cloud: Tensor, states: Tensor, keypose: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Denoiser conditioning for the frame at ``keypose`` ``(B, 3)``.
+
+        Returns ``obs_features`` ``(B, F * N)`` (regular fields of the local voxel grid), ``cond_poses``
+        ``(B, n_state_history [+1], D)`` in the low frame, and the frame origin ``(B, 3)``.
+        """
+        c = self.config
+        origin = self.frame_origin(keypose)
+        local = frame_transfer(cloud, origin)
+        voxels = voxelize(local, self.local_min, self.local_max, c.local_grid_size, c.max_points_per_voxel)
+        obs_features = self.low_grid_encoder(self.low_encoder(voxels))
+        cond_poses = self.to_low_frame(states, origin)
+        if not c.use_frame_transfer:  # the keypose as one more (rotation-free) pose row
+            row = torch.zeros_like(cond_poses[:, :1])
+            row[..., :3] = ((keypose - origin) / c.translation_scale).unsqueeze(1)
+            cond_poses = torch.cat([cond_poses, row], dim=1)
+        return obs_features, cond_poses, origin
+
+    def compute_loss(
+        self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor
+    ) -> tuple[Tensor, Tensor, float]:
+        """Training losses with the demonstrated keypose as the frame (teacher forcing, paper section 4.4).
+
+        Args:
+            cloud: ``(B, N, 6)``; states: ``(B, n_state_history, D)``; actions: ``(B, horizon, D)`` absolute targets;
+            keypose: ``(B, 3)`` demonstrated keypose translation.
+        Returns:
+            ``(L_high, L_low, mean keypose error in metres of the argmax)``.
+        """
+        c = self.config
+        logits = self.keypose_logits(cloud)
+        target = voxel_index(keypose, self.workspace_min, self.workspace_max, c.grid_size)
+        target_flat = (target[:, 0] * c.grid_size + target[:, 1]) * c.grid_size + target[:, 2]
+        loss_high = F.cross_entropy(logits.flatten(1), target_flat)
+        with torch.no_grad():
+            keypose_error = float((self.keypose(logits) - keypose).norm(dim=-1).mean())
+
+        obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
+        clean = self.to_low_frame(actions, origin)
+        noise = torch.randn_like(clean)
+        steps = torch.randint(0, c.num_train_timesteps, (clean.shape[0],), device=clean.device)
+        noisy = self.noise_scheduler.add_noise(clean, noise, steps)
+        pred = self.denoiser(noisy, steps, cond_poses, obs_features)
+        loss_low = F.mse_loss(pred, noise if c.prediction_type == "epsilon" else clean)
+        return loss_high, loss_low, keypose_error
+
+    def generate(self, cloud: Tensor, states: Tensor, noise: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Sample a chunk: ``(B, horizon, D)`` absolute actions and the ``(B, 3)`` keypose they were planned from."""
+        c = self.config
+        keypose = self.keypose(self.keypose_logits(cloud))
+        obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
+        shape = (cloud.shape[0], c.horizon, c.layout.dim)
+        sample = noise.to(cloud) if noise is not None else torch.randn(shape, device=cloud.device, dtype=cloud.dtype)
+        self.noise_scheduler.set_timesteps(c.num_inference_steps or c.num_train_timesteps)
+        for t in self.noise_scheduler.timesteps:
+            steps = torch.full((shape[0],), int(t), device=cloud.device, dtype=torch.long)
+            pred = self.denoiser(sample, steps, cond_poses, obs_features)
+            sample = self.noise_scheduler.step(pred, t, sample).prev_sample
+        return self.from_low_frame(sample, origin), keypose

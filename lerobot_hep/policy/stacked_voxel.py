@@ -1,0 +1,148 @@
+"""Equivariant stacked-voxel encoder (HEP paper, "Stacked Voxel Representation"; VoxelNet's VFE made equivariant).
+
+Each occupied voxel's points go through a small PointNet whose input is the point's offset to the voxel centre
+(T(3)-invariant) and whose layers are escnn equivariant linear maps of the cyclic group ``C_N`` (rotations about z):
+the planar offset ``(dx, dy)`` is an ``irrep(1)`` vector, ``dz`` and the colour are invariant scalars. Hidden features
+are regular fields, so the point-wise ReLU and the max over a voxel's points commute with the group action. The
+per-voxel features are scattered into a dense grid: the result is ``T(3) x C_N``-equivariant (paper's Proposition):
+rotating the scene by ``g`` rotates the grid and permutes each regular field by ``g``.
+
+``group_order=1`` (the "no equivariance" ablation) runs the very same code on the trivial group, where every field
+is one ordinary channel and escnn's linear maps are unconstrained: an ordinary PointNet. Field counts are
+*not* rescaled here: a caller that wants the same channel width as ``C_N`` passes ``fields * N``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from escnn import gspaces
+from escnn import nn as enn
+from escnn.group import Group, Representation
+from torch import Tensor, nn
+
+from .voxelize import VoxelizedCloud, xyz_grid_to_escnn
+
+
+def check_group_order(group_order: int) -> int:
+    """Validate the cyclic group order ``N`` (1 = no symmetry, 2 = C2, >= 3 = C_N); returns it as int."""
+    if int(group_order) != group_order or group_order < 1:
+        raise ValueError(f"group_order must be a positive integer (1 = no equivariance), got {group_order!r}")
+    return int(group_order)
+
+
+def planar_vector_reps(group: Group) -> list[Representation]:
+    """Representations of ``C_N`` under which a planar vector ``(v_x, v_y)`` transforms, as escnn fields.
+
+    ``N >= 3``: one 2-D ``irrep(1)`` (rotation by ``2 pi k / N``, counter-clockwise, x -> y).
+    ``N == 2``: the half turn negates both entries: two copies of the 1-D sign irrep (C2 has no 2-D irrep).
+    ``N == 1``: two invariant scalars (no symmetry).
+    """
+    n = group.order()
+    if n == 1:
+        return [group.trivial_representation] * 2
+    if n == 2:
+        return [group.irrep(1)] * 2
+    return [group.irrep(1)]
+
+
+class StackedVoxelEncoder(nn.Module):
+    """Per-voxel equivariant PointNet -> dense feature grid of regular fields.
+
+    Args:
+        group_order: ``N`` of the cyclic rotation group ``C_N`` about z (1 disables equivariance, see module doc).
+        out_fields: regular fields of the output grid (``out_fields * N`` channels).
+        hidden_fields: regular fields of the PointNet's hidden layers.
+        extra_channels: channels per point after xyz (3 for rgb).
+        voxel_size: ``(sx, sy, sz)`` metres (required; :func:`~lerobot_hep.policy.voxelize.voxel_size`); offsets
+            are divided by it so the inputs are O(1). ``sx == sy`` is required (a rotation about z must map the voxel
+            to itself).
+        stacked: True: VoxelNet-style stacked voxels (two point-wise layers, the second seeing the voxel's max-pooled
+            feature, then a masked max over the ``K`` points). False: the paper's "no stacked voxel" ablation: the
+            voxel's mean offset, mean colour and occupancy (``points in voxel / K``) lifted by one equivariant linear
+            map.
+
+    Attributes:
+        gspace: ``gspaces.rot2dOnR3(N)``, the 3-D space of the output grid.
+        in_type: per-point (stacked) or per-voxel (not stacked) input field type on ``no_base_space(C_N)``:
+            planar offset, z offset, extra channels (, occupancy).
+        out_type: ``out_fields`` regular fields on ``gspace``: the type of :meth:`forward`'s output.
+    """
+
+    def __init__(
+        self,
+        group_order: int,
+        out_fields: int,
+        hidden_fields: int,
+        extra_channels: int = 3,
+        voxel_size: Sequence[float] | None = None,
+        stacked: bool = True,
+    ) -> None:
+        super().__init__()
+        self.group_order = check_group_order(group_order)
+        if voxel_size is None:
+            raise ValueError("voxel_size (sx, sy, sz) in metres is required, e.g. voxelize.voxel_size(lo, hi, G)")
+        sx, sy, sz = (float(v) for v in voxel_size)
+        if not math.isclose(sx, sy, rel_tol=1e-6):
+            raise ValueError(f"voxel_size x and y must be equal for rotation equivariance, got {voxel_size}")
+        self.register_buffer("_offset_scale", torch.tensor([1 / sx, 1 / sy, 1 / sz]), persistent=False)
+        self.extra_channels = int(extra_channels)
+        self.stacked = bool(stacked)
+
+        self.gspace = gspaces.rot2dOnR3(self.group_order)
+        group = self.gspace.fibergroup
+        points = gspaces.no_base_space(group)
+        trivial = group.trivial_representation
+        in_reps = planar_vector_reps(group) + [trivial] * (1 + self.extra_channels + (0 if stacked else 1))
+        self.in_type = enn.FieldType(points, in_reps)
+        hidden = enn.FieldType(points, hidden_fields * [group.regular_representation])
+        per_voxel = enn.FieldType(points, out_fields * [group.regular_representation])
+        self.out_type = enn.FieldType(self.gspace, out_fields * [self.gspace.regular_repr])
+
+        if self.stacked:
+            self.point_layer1 = enn.SequentialModule(enn.Linear(self.in_type, hidden), enn.ReLU(hidden))
+            self.point_layer2 = enn.SequentialModule(enn.Linear(hidden + hidden, hidden), enn.ReLU(hidden))
+            self.head = enn.Linear(hidden, per_voxel)
+        else:
+            self.head = enn.Linear(self.in_type, per_voxel)
+
+    def point_inputs(self, cloud: VoxelizedCloud) -> Tensor:
+        """``(M, K, C)`` point features -> ``(M, K, 3 + extra)`` scaled inputs in ``in_type`` order (mask ignored)."""
+        feats = cloud.point_features
+        if feats.shape[-1] != 3 + self.extra_channels:
+            raise ValueError(f"expected {3 + self.extra_channels} point channels, got {feats.shape[-1]}")
+        # planar offset first (the irrep(1) field), then dz, then colour: matches in_type
+        return torch.cat([feats[..., :3] * self._offset_scale.to(feats.dtype), feats[..., 3:]], dim=-1)
+
+    def voxel_features(self, cloud: VoxelizedCloud) -> Tensor:
+        """``(M, out_fields * N)`` feature of every occupied voxel (field-major, group element minor)."""
+        x = self.point_inputs(cloud)
+        mask = cloud.point_mask
+        M, K, C = x.shape
+        if not self.stacked:
+            w = mask.unsqueeze(-1).to(x.dtype)
+            count = w.sum(1).clamp_min(1.0)
+            mean = (x * w).sum(1) / count
+            return self.head(enn.GeometricTensor(torch.cat([mean, count / K], -1), self.in_type)).tensor
+        h = self.point_layer1(enn.GeometricTensor(x.reshape(M * K, C), self.in_type)).tensor.reshape(M, K, -1)
+        h = torch.cat([h, _masked_max(h, mask).unsqueeze(1).expand_as(h)], dim=-1)
+        h = self.point_layer2(enn.GeometricTensor(h.reshape(M * K, -1), self.point_layer2.in_type)).tensor
+        return self.head(enn.GeometricTensor(_masked_max(h.reshape(M, K, -1), mask), self.head.in_type)).tensor
+
+    def forward(self, cloud: VoxelizedCloud) -> enn.GeometricTensor:
+        """Voxelized cloud -> ``GeometricTensor`` ``(B, out_fields * N, G, G, G)`` of ``out_type``, escnn axis order
+        ``(-z, -y, x)``; empty voxels are zero."""
+        feats = self.voxel_features(cloud)
+        B, G = cloud.batch_size, cloud.grid_size
+        b, ix, iy, iz = cloud.voxel_coords.unbind(-1)
+        flat = ((b * G + ix) * G + iy) * G + iz
+        dense = feats.new_zeros(B * G**3, feats.shape[-1]).index_put((flat,), feats)
+        dense = dense.reshape(B, G, G, G, -1).permute(0, 4, 1, 2, 3)  # (B, C, x, y, z)
+        return enn.GeometricTensor(xyz_grid_to_escnn(dense).contiguous(), self.out_type)
+
+
+def _masked_max(h: Tensor, mask: Tensor) -> Tensor:
+    """Max over dim 1 of ``(M, K, C)`` restricted to ``mask`` ``(M, K)`` (every row has a True entry)."""
+    return h.masked_fill(~mask.unsqueeze(-1), torch.finfo(h.dtype).min).amax(dim=1)

@@ -1,0 +1,94 @@
+"""LeRobot env type ``hep_sim``: ``lerobot-eval --env.type=hep_sim --env.task=pick_lift ...``.
+
+Importing this module registers the config with LeRobot and the gymnasium ids; it does not import mujoco (the
+env module is imported by gym.make inside each (sub)process).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+
+from lerobot_hep.sim.registration import TASK_NAMES, gym_id
+
+OBS_POINT_CLOUD = "observation.point_cloud"
+
+
+@EnvConfig.register_subclass("hep_sim")
+@dataclass
+class HEPSimEnvConfig(EnvConfig):
+    """Options of the MuJoCo UR5e suite (see :class:`lerobot_hep.sim.env.HEPSimEnv`).
+
+    ``features`` (env keys): ``action`` (10,), ``agent_pos`` (10,) STATE, ``point_cloud`` (N, 6) STATE
+    (lerobot has no point-cloud feature type; datasets map it to STATE too), ``pixels/<cam>`` (H, W, 3) VISUAL.
+    ``features_map`` renames them to ``action``, ``observation.state``, ``observation.point_cloud`` and
+    ``observation.images.<cam>`` (the dataset keys written by ``lerobot_hep.sim.generate``).
+    """
+
+    task: str = "pick_lift"
+    fps: int = 10
+    episode_length: int | None = None  # default: the task's max_steps
+    num_points: int = 1024
+    observation_height: int = 120
+    observation_width: int = 160
+    cameras: str = "front,left,right"  # fused into the point cloud
+    pixel_cameras: str = "front"  # returned as images (empty string: none)
+    depth_noise: bool = False
+    sampling: str = "fps"
+    render_mode: str = "rgb_array"
+    visualization_height: int = 240
+    visualization_width: int = 320
+    features: dict[str, PolicyFeature] = field(
+        default_factory=lambda: {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(10,))}
+    )
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "point_cloud": OBS_POINT_CLOUD}
+    )
+
+    def __post_init__(self):
+        if self.task not in TASK_NAMES:
+            raise ValueError(f"hep_sim: unknown task {self.task!r}; available: {list(TASK_NAMES)}")
+        self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(10,))
+        self.features["point_cloud"] = PolicyFeature(type=FeatureType.STATE, shape=(self.num_points, 6))
+        for cam in self._pixel_cameras:
+            key = f"pixels/{cam}"
+            self.features[key] = PolicyFeature(
+                type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
+            )
+            self.features_map[key] = f"{OBS_IMAGES}.{cam}"
+
+    @property
+    def _pixel_cameras(self) -> list[str]:
+        return [c.strip() for c in self.pixel_cameras.split(",") if c.strip()]
+
+    @property
+    def package_name(self) -> str:
+        return "lerobot_hep.sim.registration"
+
+    @property
+    def gym_id(self) -> str:
+        return gym_id(self.task)
+
+    @property
+    def gym_kwargs(self) -> dict:
+        from lerobot_hep.sim.registration import TASK_NAMES as _  # noqa: F401  (ids registered in subprocesses)
+
+        kwargs = {
+            "num_points": self.num_points,
+            "observation_height": self.observation_height,
+            "observation_width": self.observation_width,
+            "cameras": self.cameras,
+            "pixel_cameras": self.pixel_cameras,
+            "depth_noise": self.depth_noise,
+            "sampling": self.sampling,
+            "render_mode": self.render_mode,
+            "visualization_height": self.visualization_height,
+            "visualization_width": self.visualization_width,
+        }
+        if self.episode_length is not None:
+            kwargs["episode_length"] = self.episode_length
+            kwargs["max_episode_steps"] = self.episode_length  # gym.make's TimeLimit
+        return kwargs

@@ -1,0 +1,62 @@
+"""Run a task's scripted expert in :class:`HEPSimEnv` and collect one episode (used by generate, bench, tests)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Episode:
+    """One expert rollout. ``T`` frames; frame ``t`` pairs observation ``o_t`` with the action ``a_t`` taken in it.
+
+    point_cloud (T, N, 6) float32, state (T, 10) float32 (pose10 of the TCP + measured gripper), action (T, 10)
+    float32 (absolute target pose10 + gripper command), images {camera: (T, H, W, 3) uint8}, success (bool, at
+    the end of the script), keyframe_steps (the expert's keyframe indices: end of each hold), seed.
+    """
+
+    seed: int
+    task: str
+    point_cloud: np.ndarray
+    state: np.ndarray
+    action: np.ndarray
+    images: dict[str, np.ndarray] = field(default_factory=dict)
+    success: bool = False
+    keyframe_steps: list[int] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.action)
+
+
+def run_expert_episode(env, seed: int, record: bool = True) -> Episode:
+    """Reset ``env`` (an unwrapped :class:`HEPSimEnv`, ``terminate_on_success=False`` recommended) with ``seed``
+    and run the expert to the end of its script (capped at the env's step limit)."""
+    obs, _ = env.reset(seed=seed)
+    expert = env.make_expert()
+    clouds, states, actions, images = [], [], [], {c: [] for c in obs.get("pixels", {})}
+    success = False
+    for _ in range(min(len(expert), env._max_episode_steps)):
+        action = expert.act()
+        if record:
+            clouds.append(obs["point_cloud"])
+            states.append(obs["agent_pos"])
+            actions.append(action)
+            for c, img in obs.get("pixels", {}).items():
+                images[c].append(img)
+        obs, _, terminated, truncated, info = env.step(action)
+        success = bool(info["is_success"])
+        if terminated or truncated:
+            break
+    stack = (lambda xs, shape, dt: np.stack(xs) if xs else np.zeros((0, *shape), dt))
+    n = env.num_points
+    return Episode(
+        seed=int(seed),
+        task=env.task,
+        point_cloud=stack(clouds, (n, 6), np.float32),
+        state=stack(states, (10,), np.float32),
+        action=stack(actions, (10,), np.float32),
+        images={c: np.stack(v) for c, v in images.items() if v},
+        success=success,
+        keyframe_steps=[k for k in expert.keyframe_steps if k < len(actions)],
+    )

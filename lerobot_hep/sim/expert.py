@@ -1,0 +1,83 @@
+"""Scripted experts: smooth, speed-limited motion through keyframes, with pauses PerAct's discovery can find.
+
+An expert is planned once, open loop, from the object poses drawn at reset (they are known exactly in sim) and
+replayed as absolute pose10 actions. Between keyframes the TCP follows a cosine-eased straight line (zero velocity at
+both ends) whose duration respects a linear and a yaw speed limit; at each keyframe the target is held for
+``pause`` control steps with the gripper unchanged (the arm comes to rest: a keyframe by PerAct's "still" rule),
+and gripper open/close happens in its own keyframe (a keyframe by the "gripper changed" rule).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from lerobot_hep.sim.transforms import pose10, tool_down
+
+
+@dataclass
+class Keyframe:
+    """Target of one segment: TCP ``pos`` (3,), tool-down ``yaw`` (rad), ``gripper`` (0 open .. 1 closed).
+
+    ``speed``: max TCP speed on the way there (m per control step); ``pause``: steps held on arrival;
+    ``name``: label (pre_grasp, grasp, close, lift, ...) kept for debugging / visualization.
+    """
+
+    pos: tuple
+    yaw: float
+    gripper: float
+    name: str = ""
+    speed: float = 0.03
+    pause: int = 3
+
+
+class WaypointExpert:
+    """Replays a keyframe plan as per-step pose10 actions.
+
+    Args:
+        start_pos, start_yaw, start_gripper: the commanded pose at reset.
+        keyframes: the script; a keyframe whose gripper differs from the previous one is reached at the previous
+            gripper value and the change is then held for ``pause`` steps (use ``pause >= 4`` so the fingers close).
+        yaw_speed: max yaw change per step (rad).
+    """
+
+    def __init__(self, start_pos, start_yaw: float, start_gripper: float, keyframes: list[Keyframe],
+                 yaw_speed: float = 0.25):
+        self.keyframes = keyframes
+        self.actions: list[np.ndarray] = []
+        self.keyframe_steps: list[int] = []  # step index at which each keyframe's pause ends
+        pos, yaw, grip = np.asarray(start_pos, dtype=np.float64), float(start_yaw), float(start_gripper)
+        for kf in keyframes:
+            target = np.asarray(kf.pos, dtype=np.float64)
+            dist = float(np.linalg.norm(target - pos))
+            dyaw = float(kf.yaw - yaw)
+            # Cosine easing peaks at pi/2 x the mean speed: size the segment so the peak obeys the limits.
+            n = max(1, math.ceil(math.pi / 2 * dist / kf.speed), math.ceil(math.pi / 2 * abs(dyaw) / yaw_speed))
+            if dist < 1e-6 and abs(dyaw) < 1e-6:
+                n = 0
+            for i in range(1, n + 1):
+                s = 0.5 - 0.5 * math.cos(math.pi * i / n)
+                self._add(pos + s * (target - pos), yaw + s * dyaw, grip)
+            pos, yaw, grip = target, float(kf.yaw), float(kf.gripper)
+            for _ in range(kf.pause):
+                self._add(pos, yaw, grip)
+            self.keyframe_steps.append(len(self.actions) - 1)
+        self.t = 0
+
+    def _add(self, pos, yaw, grip) -> None:
+        self.actions.append(pose10(pos, tool_down(yaw), grip))
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def done(self) -> bool:
+        return self.t >= len(self.actions)
+
+    def act(self) -> np.ndarray:
+        """Next action (10,) float32; after the script ends the last one is repeated."""
+        a = self.actions[min(self.t, len(self.actions) - 1)]
+        self.t += 1
+        return a.copy()

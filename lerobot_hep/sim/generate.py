@@ -1,0 +1,227 @@
+"""Write scripted-expert demonstrations of one task to a LeRobotDataset v3.
+
+    python -m lerobot_hep.sim.generate --task pick_lift --episodes 20 --root data/pick_lift [--workers 2]
+
+Features: ``observation.point_cloud`` (N, 6) float32, ``observation.state`` (10,) and ``action`` (10,) float32
+(pose10), ``observation.images.<cam>`` (H, W, 3) video, ``episode_seed`` (1,) int64 (``env.reset(seed=...)``
+replays the episode), and the task string. Only episodes where the expert succeeded are kept; seeds are tried in
+order from ``--seed``, so the dataset is the same for any number of workers.
+
+Crash safety: the dataset is written into ``<root>.partial`` and renamed to ``<root>`` only after ``finalize()``,
+so ``<root>`` is always complete (``<root>.lock`` keeps a second concurrent run off the same root). A rerun
+**starts cleanly**: a stale ``<root>.partial`` from an interrupted run is
+deleted; an existing ``<root>`` is kept unless ``--overwrite``. Generation details (task, options, seeds, the
+expert's keyframe steps per episode) go to ``<root>/meta/hep_generation.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_hep.sim.registration import TASK_NAMES
+
+_ENV = None  # one env per worker process
+
+
+def dataset_features(num_points: int, image_size: tuple[int, int], video_cameras) -> dict:
+    """LeRobotDataset feature spec of the demos."""
+    from lerobot_hep.sim.transforms import POSE10_NAMES
+
+    feats = {
+        "observation.point_cloud": {"dtype": "float32", "shape": (num_points, 6), "names": None},
+        "observation.state": {"dtype": "float32", "shape": (10,), "names": list(POSE10_NAMES)},
+        "action": {"dtype": "float32", "shape": (10,), "names": list(POSE10_NAMES)},
+        "episode_seed": {"dtype": "int64", "shape": (1,), "names": None},
+    }
+    for cam in video_cameras:
+        feats[f"observation.images.{cam}"] = {
+            "dtype": "video", "shape": (*image_size, 3), "names": ["height", "width", "channels"]
+        }
+    return feats
+
+
+def _init_worker(env_kwargs: dict, ignore_sigint: bool = False) -> None:
+    if ignore_sigint:  # Ctrl-C is handled by the writer, which then terminates the pool
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)  # workers share the cores; intra-op threads only add contention here
+    global _ENV
+    from lerobot_hep.sim.env import HEPSimEnv
+
+    _ENV = HEPSimEnv(**env_kwargs)
+
+
+def _simulate(seed: int):
+    from lerobot_hep.sim.demos import run_expert_episode
+
+    return run_expert_episode(_ENV, seed)
+
+
+def _episodes(env_kwargs: dict, seeds, workers: int):
+    """Yield episodes for ``seeds`` in order, simulated by ``workers`` processes (inline when <= 1)."""
+    if workers <= 1:
+        _init_worker(env_kwargs)
+        try:
+            for s in seeds:
+                yield _simulate(s)
+        finally:
+            _ENV.close()
+        return
+    ctx = mp.get_context("spawn")  # fresh interpreters: no GL / torch thread state inherited from the writer
+    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(env_kwargs, True))
+    try:
+        yield from pool.imap(_simulate, seeds, chunksize=1)
+    finally:
+        pool.terminate()
+        pool.join()
+
+
+def generate(task: str, episodes: int, root: str | Path, workers: int = 2, num_points: int = 1024,
+             seed: int = 0, image_size: tuple[int, int] = (120, 160), cameras: str = "front,left,right",
+             video_cameras: str = "front", depth_noise: bool = False, repo_id: str | None = None,
+             overwrite: bool = False, max_attempts: int | None = None, progress: bool = True) -> Path:
+    """Generate ``episodes`` successful demos into ``root``; returns the dataset root. See the module doc."""
+    if task not in TASK_NAMES:
+        raise ValueError(f"unknown task {task!r}; available: {list(TASK_NAMES)}")
+    root = Path(root).expanduser().resolve()
+    partial = root.with_name(root.name + ".partial")
+    lock = root.with_name(root.name + ".lock")
+    _acquire(lock)
+    try:
+        return _generate(task, episodes, root, partial, workers, num_points, seed, image_size, cameras,
+                         video_cameras, depth_noise, repo_id, overwrite, max_attempts, progress)
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _acquire(lock: Path) -> None:
+    """One writer per root: a second concurrent run would delete the first one's ``.partial``."""
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    if lock.exists():
+        try:
+            pid = int(lock.read_text().strip() or 0)
+            os.kill(pid, 0)
+        except (ValueError, ProcessLookupError, PermissionError):
+            pass  # stale lock of a dead run
+        else:
+            raise RuntimeError(f"{lock} is held by running process {pid}: another generate writes this root")
+    lock.write_text(str(os.getpid()))
+
+
+def _generate(task, episodes, root, partial, workers, num_points, seed, image_size, cameras, video_cameras,
+              depth_noise, repo_id, overwrite, max_attempts, progress) -> Path:
+    import datasets
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from tqdm import tqdm
+
+    datasets.disable_progress_bars()  # one "Map" bar per saved episode would drown ours
+    if root.exists():
+        if not overwrite:
+            raise FileExistsError(f"{root} exists (pass --overwrite to replace it)")
+        shutil.rmtree(root)
+    if partial.exists():
+        print(f"[generate] removing stale {partial} from an interrupted run", file=sys.stderr)
+        shutil.rmtree(partial)
+    partial.parent.mkdir(parents=True, exist_ok=True)
+
+    cams = [c.strip() for c in cameras.split(",") if c.strip()]
+    vcams = [c.strip() for c in video_cameras.split(",") if c.strip()]
+    env_kwargs = dict(task=task, num_points=num_points, observation_height=image_size[0],
+                      observation_width=image_size[1], cameras=cams, pixel_cameras=vcams,
+                      depth_noise=depth_noise, terminate_on_success=False)
+    ds = LeRobotDataset.create(repo_id=repo_id or f"local/hep_sim_{task}", fps=10,
+                               features=dataset_features(num_points, image_size, vcams), root=partial,
+                               robot_type="ur5e", use_videos=True)
+    max_attempts = max_attempts or 2 * episodes + 10
+    seeds = list(range(seed, seed + max_attempts))
+    kept: list[dict] = []
+    attempts, t0 = 0, time.time()
+    bar = tqdm(total=episodes, desc=f"{task} demos", unit="ep", disable=not progress)
+    description = None
+    try:
+        for ep in _episodes(env_kwargs, seeds, workers):
+            attempts += 1
+            if ep.success and len(ep) > 0:
+                if description is None:
+                    from lerobot_hep.sim.tasks import TASKS
+
+                    description = TASKS[task].description
+                for t in range(len(ep)):
+                    frame = {
+                        "observation.point_cloud": ep.point_cloud[t],
+                        "observation.state": ep.state[t],
+                        "action": ep.action[t],
+                        "episode_seed": np.array([ep.seed], dtype=np.int64),
+                        "task": description,
+                    }
+                    for cam in vcams:
+                        frame[f"observation.images.{cam}"] = ep.images[cam][t]
+                    ds.add_frame(frame)
+                ds.save_episode()
+                kept.append({"episode_index": len(kept), "seed": ep.seed, "length": len(ep),
+                             "keyframe_steps": ep.keyframe_steps})
+                bar.update(1)
+            bar.set_postfix(attempts=attempts, failed=attempts - len(kept))
+            if len(kept) >= episodes:
+                break
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"\n[generate] interrupted: {root} was not written; {partial} is incomplete and will be removed "
+              "by the next run", file=sys.stderr)
+        raise
+    bar.close()
+    if len(kept) < episodes:
+        raise RuntimeError(f"only {len(kept)}/{episodes} expert successes in {attempts} attempts for {task}")
+    ds.finalize()
+    meta = {"task": task, "description": description, "episodes": kept, "attempts": attempts,
+            "seed": seed, "num_points": num_points, "image_size": list(image_size), "cameras": cams,
+            "video_cameras": vcams, "depth_noise": depth_noise, "workers": workers,
+            "seconds": round(time.time() - t0, 1)}
+    (partial / "meta" / "hep_generation.json").write_text(json.dumps(meta, indent=1))
+    images = partial / "images"  # the writer's temporary frames (empty once videos are encoded)
+    if images.exists() and not any(p.is_file() for p in images.rglob("*")):
+        shutil.rmtree(images)
+    partial.rename(root)
+    return root
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--task", required=True, choices=TASK_NAMES)
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--root", required=True, help="output dataset directory")
+    p.add_argument("--workers", type=int, default=2, help="simulation processes (<=1: inline)")
+    p.add_argument("--num-points", type=int, default=1024)
+    p.add_argument("--seed", type=int, default=0, help="first seed tried")
+    p.add_argument("--image-height", type=int, default=120)
+    p.add_argument("--image-width", type=int, default=160)
+    p.add_argument("--cameras", default="front,left,right", help="cameras fused into the point cloud")
+    p.add_argument("--video-cameras", default="front", help="cameras stored as observation.images.<cam>")
+    p.add_argument("--depth-noise", action="store_true", help="D455-like depth noise and holes")
+    p.add_argument("--repo-id", default=None)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--max-attempts", type=int, default=None)
+    a = p.parse_args(argv)
+    try:
+        root = generate(a.task, a.episodes, a.root, a.workers, a.num_points, a.seed,
+                        (a.image_height, a.image_width), a.cameras, a.video_cameras, a.depth_noise, a.repo_id,
+                        a.overwrite, a.max_attempts)
+    except KeyboardInterrupt:
+        sys.exit(130)
+    print(f"[generate] wrote {root}")
+
+
+if __name__ == "__main__":
+    main()

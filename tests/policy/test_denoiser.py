@@ -1,0 +1,109 @@
+"""Equivariant conditional 1-D U-Net: C_N equivariance with fixed noise and step, horizons, ablations."""
+
+import math
+
+import pytest
+import torch
+
+from lerobot_hep.policy.denoiser import ConditionalUnet1D, EquivariantConditionalUnet1D
+from lerobot_hep.policy.geometry import POSE10, XYZ_GRIPPER
+
+DIMS = (16, 32, 64)
+OBS_FIELDS = 6
+
+
+def _model(n, layout=POSE10, horizon=18, n_cond=3, mode="eval"):
+    torch.manual_seed(0)
+    m = EquivariantConditionalUnet1D(n, layout, horizon, n_cond, OBS_FIELDS, down_dims=DIMS, step_embed_dim=32)
+    return m.train(mode == "train")
+
+
+def _inputs(n, layout=POSE10, batch=3, horizon=18, n_cond=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    sample = torch.randn(batch, horizon, layout.dim, generator=g)
+    cond = torch.randn(batch, n_cond, layout.dim, generator=g)
+    obs = torch.randn(batch, OBS_FIELDS * n, generator=g)
+    return sample, torch.tensor([0, 17, 99])[:batch], cond, obs
+
+
+def _rotate(layout, n, k, sample, cond, obs, roll=None):
+    """Group element g_k: poses rotated by 2 pi k / n, each regular field of obs shifted by k (or ``roll``)."""
+    angle = 2 * math.pi * k / n
+    obs = obs.reshape(obs.shape[0], -1, n).roll(k if roll is None else roll, -1).flatten(1)
+    return layout.rotate_z(sample, angle), layout.rotate_z(cond, angle), obs
+
+
+@pytest.mark.parametrize("layout", [POSE10, XYZ_GRIPPER], ids=lambda l: l.name)
+@pytest.mark.parametrize("mode", ["eval", "train"])
+def test_c4_equivariance(box, layout, mode):
+    model = _model(4, layout, mode=mode)
+    sample, t, cond, obs = _inputs(4, layout)
+    with torch.no_grad():
+        out = model(sample, t, cond, obs)
+        assert out.shape == sample.shape
+        for k in (1, 2, 3):
+            s, c, o = _rotate(layout, 4, k, sample, cond, obs)
+            assert box.rel_err(model(s, t, c, o), layout.rotate_z(out, 2 * math.pi * k / 4)) < 1e-4
+
+
+def test_non_equivariant_inputs_fail(box):
+    """The check can fail: shifting the obs fields the wrong way, or not rotating the condition, breaks it."""
+    model = _model(4)
+    sample, t, cond, obs = _inputs(4)
+    with torch.no_grad():
+        expect = POSE10.rotate_z(model(sample, t, cond, obs), math.pi / 2)
+        s, c, o = _rotate(POSE10, 4, 1, sample, cond, obs, roll=-1)
+        assert box.rel_err(model(s, t, c, o), expect) > 0.01
+        s, c, o = _rotate(POSE10, 4, 1, sample, cond, obs)
+        assert box.rel_err(model(s, t, cond, o), expect) > 0.01
+        assert box.rel_err(model(s, t, c, o), POSE10.rotate_z(expect, math.pi)) > 0.1  # wrong output direction
+
+
+@pytest.mark.parametrize("n,k", [(8, 1), (8, 3), (2, 1), (3, 1)])
+def test_other_cyclic_groups(box, n, k):
+    model = _model(n)
+    sample, t, cond, obs = _inputs(n)
+    with torch.no_grad():
+        out = model(sample, t, cond, obs)
+        s, c, o = _rotate(POSE10, n, k, sample, cond, obs)
+        assert box.rel_err(model(s, t, c, o), POSE10.rotate_z(out, 2 * math.pi * k / n)) < 1e-4
+
+
+def test_no_equivariance_ablation_runs_plain(box):
+    model = _model(1)
+    sample, t, cond, obs = _inputs(1)
+    with torch.no_grad():
+        out = model(sample, t, cond, obs)
+        rotated = model(POSE10.rotate_z(sample, math.pi / 2), t, POSE10.rotate_z(cond, math.pi / 2), obs)
+    assert out.shape == sample.shape and obs.shape[1] == OBS_FIELDS
+    assert box.rel_err(rotated, POSE10.rotate_z(out, math.pi / 2)) > 0.01
+
+
+@pytest.mark.parametrize("horizon", [16, 18, 7])
+def test_horizons_and_timestep_forms(horizon):
+    model = _model(4, horizon=horizon, n_cond=0)
+    sample, _, _, obs = _inputs(4, horizon=horizon)
+    with torch.no_grad():
+        scalar = model(sample, 17, None, obs)
+        vector = model(sample, torch.full((3,), 17.0), None, obs)
+    assert scalar.shape == (3, horizon, 10)
+    assert torch.allclose(scalar, vector)
+    assert model.padded_horizon % 4 == 0 and model.padded_horizon >= horizon
+    with pytest.raises(ValueError):
+        model(sample[:, :-1], 17, None, obs)
+
+
+def test_batch_elements_are_independent_and_gradients_flow():
+    """GroupNorm only (no BatchNorm): each sample (and each folded group copy) is processed on its own."""
+    model = _model(4, mode="train")
+    sample, t, cond, obs = _inputs(4)
+    out = model(sample, t, cond, obs)
+    single = model(sample[1:2], t[1:2], cond[1:2], obs[1:2])
+    assert torch.allclose(out[1:2], single, atol=1e-5)
+    out.square().mean().backward()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in model.parameters())
+
+
+def test_plain_unet_shapes():
+    unet = ConditionalUnet1D(8, 5, down_dims=(16, 32), step_embed_dim=16)
+    assert unet(torch.randn(2, 12, 8), torch.tensor([1, 2]), torch.randn(2, 5)).shape == (2, 12, 8)

@@ -1,0 +1,75 @@
+import math
+
+import torch
+
+from lerobot_hep.policy.frame_transfer import frame_transfer, inverse_frame_transfer
+from lerobot_hep.policy.geometry import (
+    POSE10,
+    XYZ_GRIPPER,
+    matrix_to_rot6d,
+    rot6d_to_matrix,
+    rotate_points_z,
+    rotation_matrix_z,
+)
+
+
+def random_rotations(n):
+    q = torch.nn.functional.normalize(torch.randn(n, 4, dtype=torch.float64), dim=-1)
+    w, x, y, z = q.unbind(-1)
+    return torch.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+    ], -1).reshape(n, 3, 3)
+
+
+def test_frame_transfer_inverse_and_invariance():
+    cloud = torch.randn(2, 50, 6, dtype=torch.float64)
+    poses = torch.randn(2, 4, 10, dtype=torch.float64)
+    t = torch.randn(2, 3, dtype=torch.float64)
+    for x in (cloud, poses):
+        assert torch.allclose(inverse_frame_transfer(frame_transfer(x, t), t), x)
+        moved = x.clone()
+        moved[..., :3] += torch.tensor([0.3, -0.1, 0.2], dtype=torch.float64)
+        assert torch.allclose(frame_transfer(moved, t + torch.tensor([0.3, -0.1, 0.2], dtype=torch.float64)),
+                              frame_transfer(x, t))
+        assert torch.equal(frame_transfer(x, t)[..., 3:], x[..., 3:])
+
+
+def test_frame_transfer_commutes_with_z_rotation():
+    poses = torch.randn(3, 5, 10, dtype=torch.float64)
+    t = torch.randn(3, 3, dtype=torch.float64)
+    angle = 0.9
+    rotated_t = POSE10.rotate_z(torch.cat([t, torch.zeros(3, 7, dtype=torch.float64)], -1), angle)[:, :3]
+    lhs = frame_transfer(POSE10.rotate_z(poses, angle), rotated_t)
+    rhs = POSE10.rotate_z(frame_transfer(poses, t), angle)
+    assert torch.allclose(lhs, rhs)
+
+
+def test_rot6d_roundtrip_and_layout_rotation_matches_matrix_product():
+    rot = random_rotations(8)
+    assert torch.allclose(rot6d_to_matrix(matrix_to_rot6d(rot)), rot, atol=1e-10)
+    angle = 1.1
+    pose = torch.cat([torch.randn(8, 3, dtype=torch.float64), matrix_to_rot6d(rot), torch.rand(8, 1, dtype=torch.float64)], -1)
+    rz = rotation_matrix_z(angle, dtype=torch.float64)
+    rotated = POSE10.rotate_z(pose, angle)
+    assert torch.allclose(rotated[:, :3], pose[:, :3] @ rz.T)
+    assert torch.allclose(rot6d_to_matrix(rotated[:, 3:9]), rz @ rot)
+    assert torch.equal(rotated[:, 9], pose[:, 9])
+
+
+def test_rot6d_to_matrix_is_equivariant_off_the_manifold():
+    r6 = torch.randn(16, 6, dtype=torch.float64)
+    angle = 0.4
+    lhs = rot6d_to_matrix(POSE10.rotate_z(torch.cat([torch.zeros(16, 3, dtype=torch.float64), r6, torch.zeros(16, 1, dtype=torch.float64)], -1), angle)[:, 3:9])
+    rhs = rotation_matrix_z(angle, dtype=torch.float64) @ rot6d_to_matrix(r6)
+    assert torch.allclose(lhs, rhs, atol=1e-10)
+    assert torch.allclose(torch.linalg.det(lhs), torch.ones(16, dtype=torch.float64))
+
+
+def test_xyz_gripper_layout_and_point_rotation():
+    x = torch.tensor([[1.0, 0.0, 0.5, 0.7]])
+    assert torch.allclose(XYZ_GRIPPER.rotate_z(x, math.pi / 2), torch.tensor([[0.0, 1.0, 0.5, 0.7]]), atol=1e-7)
+    pts = torch.tensor([[[1.0, 0.0, 0.3, 0.1, 0.2, 0.3]]])
+    out = rotate_points_z(pts, math.pi / 2, center=torch.tensor([0.5, 0.0, 0.0]))
+    assert torch.allclose(out, torch.tensor([[[0.5, 0.5, 0.3, 0.1, 0.2, 0.3]]]), atol=1e-7)

@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+import torch
+
+from lerobot_hep.policy.keyframes import (
+    KeyframeRule,
+    KeyframeTable,
+    discover_keyframes,
+    next_keyframe_per_step,
+    resample_segments,
+)
+
+
+def constructed_trajectory():
+    """Move 10 steps, rest 4, move 5, close the gripper (still moving), move 6: known keyframes."""
+    pos = [np.zeros(3)]
+    for _ in range(10):
+        pos.append(pos[-1] + [0.01, 0, 0])
+    pos += [pos[-1]] * 4
+    for _ in range(5):
+        pos.append(pos[-1] + [0, 0.01, 0])
+    for _ in range(6):
+        pos.append(pos[-1] + [0, 0, 0.01])
+    pos = np.array(pos)
+    gripper = np.zeros(len(pos))
+    gripper[20:] = 1.0
+    return pos, gripper
+
+
+def test_discovers_pause_gripper_change_and_last_frame():
+    pos, gripper = constructed_trajectory()
+    assert discover_keyframes(pos, gripper) == [11, 20, len(pos) - 1]
+
+
+def test_keyframes_invariant_to_rigid_motion():
+    pos, gripper = constructed_trajectory()
+    c, s = np.cos(0.7), np.sin(0.7)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    moved = pos @ rot.T + [0.3, -0.2, 0.1]
+    assert discover_keyframes(moved, gripper) == discover_keyframes(pos, gripper)
+
+
+def test_min_gap_suppresses_jitter_pauses():
+    pos, gripper = constructed_trajectory()
+    jitter = pos.copy()
+    jitter[12] += [0.01, 0, 0]  # a twitch inside the rest: the rest resumes at 14
+    assert discover_keyframes(jitter, gripper, KeyframeRule(min_gap=4)) == [11, 20, len(pos) - 1]
+    assert 14 in discover_keyframes(jitter, gripper, KeyframeRule(min_gap=0))
+
+
+def test_empty_episode_is_an_error():
+    with pytest.raises(ValueError, match="empty episode"):
+        discover_keyframes(np.zeros((0, 3)), np.zeros(0))
+
+
+def test_next_keyframe_per_step():
+    assert next_keyframe_per_step([3, 7, 9], 10).tolist() == [3, 3, 3, 7, 7, 7, 7, 9, 9, 9]
+
+
+def test_resample_segments_keeps_ends_and_is_linear():
+    chunk = torch.arange(10, dtype=torch.float32).reshape(1, 10, 1).repeat(2, 1, 3)
+    out = resample_segments(chunk, torch.tensor([4, 9]), horizon=5)
+    assert torch.allclose(out[0, :, 0], torch.tensor([0.0, 1, 2, 3, 4]))
+    assert torch.allclose(out[1, :, 0], torch.tensor([0.0, 2.25, 4.5, 6.75, 9]))
+    # a zero-length segment (at the keyframe itself) repeats the keyframe action
+    assert torch.allclose(resample_segments(chunk, torch.tensor([0, 0]), 3)[..., 0], torch.zeros(2, 3))
+
+
+def test_table_lookup_and_cache(tmp_path):
+    pos, gripper = constructed_trajectory()
+    n = len(pos)
+    states = torch.zeros(2 * n, 10)
+    states[:n, :3] = torch.from_numpy(pos)
+    states[n:, :3] = torch.from_numpy(pos) + 1.0
+    actions = states.clone()
+    actions[:n, -1] = torch.from_numpy(gripper)
+    actions[n:, -1] = torch.from_numpy(gripper)
+    episode_index = torch.cat([torch.zeros(n), torch.ones(n)]).long()
+    table = KeyframeTable(states, actions, episode_index, KeyframeRule(), cache_dir=tmp_path)
+    assert table.keyframes == [[11, 20, n - 1]] * 2
+    keypose, steps = table.lookup(torch.tensor([0, 11, n + 12]))
+    assert steps.tolist() == [11, 9, 8]
+    assert torch.allclose(keypose[2], actions[n + 20, :3])
+    cached = list(tmp_path.glob("*.json"))
+    assert len(cached) == 1
+    # A second table reads the cache (corrupt it to prove it is used).
+    cached[0].write_text('{"keyframes": [[5, %d], [5, %d]]}' % (n - 1, n - 1))
+    again = KeyframeTable(states, actions, episode_index, KeyframeRule(), cache_dir=tmp_path)
+    assert again.keyframes == [[5, n - 1]] * 2

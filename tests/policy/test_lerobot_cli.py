@@ -1,0 +1,42 @@
+"""`lerobot-train --policy.type=hep` through LeRobot's own CLI: plugin discovery, training, checkpoint, resume."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from .synthetic_data import make_dataset
+from .test_policy import N_POINTS, SMALL
+
+LEROBOT_TRAIN = Path(sys.executable).with_name("lerobot-train")
+
+
+def train(*args):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "2"}
+    proc = subprocess.run([str(LEROBOT_TRAIN), *args], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc.stdout + proc.stderr
+
+
+def test_train_checkpoint_and_resume(tmp_path):
+    root = tmp_path / "data"
+    make_dataset(root, episodes=3, num_points=N_POINTS)
+    policy = {k: list(v) if isinstance(v, tuple) else v for k, v in SMALL.items()}
+    config = tmp_path / "hep_tiny.json"
+    config.write_text(json.dumps({"policy": {"type": "hep", "push_to_hub": False, **policy}}))
+    out = tmp_path / "run"
+    common = ["--wandb.enable=false", "--num_workers=0", "--batch_size=2", "--log_freq=1", "--save_freq=2"]
+    log = train(f"--config_path={config}", "--dataset.repo_id=local/hep_synthetic", f"--dataset.root={root}",
+                f"--output_dir={out}", "--steps=2", *common)
+    assert "loss_high" in log and "loss_low" in log
+    last = out / "checkpoints" / "last" / "pretrained_model"
+    saved = json.loads((last / "config.json").read_text())
+    assert saved["type"] == "hep" and saved["grid_size"] == 16
+    assert (last / "model.safetensors").exists()
+    assert {p.name for p in last.glob("policy_*processor*.json")} >= {"policy_preprocessor.json", "policy_postprocessor.json"}
+    steps = json.loads((out / "checkpoints" / "last" / "training_state" / "training_step.json").read_text())
+    assert steps["step"] == 2
+    train(f"--config_path={last / 'train_config.json'}", "--resume=true", "--steps=4", *common)
+    steps = json.loads((out / "checkpoints" / "last" / "training_state" / "training_step.json").read_text())
+    assert steps["step"] == 4

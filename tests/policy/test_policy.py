@@ -1,0 +1,239 @@
+"""HEPPolicy end to end: equivariance of predict_action_chunk / predict_keypose, training, save/load."""
+
+import math
+
+import pytest
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_hep.policy.configuration_hep import HEPConfig
+from lerobot_hep.policy.geometry import POSE10, rotate_points_z
+from lerobot_hep.policy.modeling_hep import HEPPolicy
+from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
+
+from .synthetic_data import WORKSPACE_MAX, WORKSPACE_MIN, episode, make_dataset
+
+N_POINTS = 256
+SMALL = dict(
+    device="cpu", num_points=N_POINTS, grid_size=16, group_order=4, voxel_feature_fields=4, pointnet_hidden_fields=8,
+    unet_widths=(4, 8, 16), local_window=0.24, local_grid_size=16, local_encoder_widths=(2, 4, 8), obs_feature_fields=4,
+    denoiser_down_dims=(16, 32, 64), diffusion_step_embed_dim=32, n_groups=4, noise_scheduler_type="DDIM",
+    num_inference_steps=3, workspace_min=WORKSPACE_MIN, workspace_max=WORKSPACE_MAX,
+)
+CENTER = torch.tensor([(lo + hi) / 2 for lo, hi in zip(WORKSPACE_MIN, WORKSPACE_MAX, strict=True)])
+VOXEL = (WORKSPACE_MAX[0] - WORKSPACE_MIN[0]) / 16
+
+
+def make_config(**overrides):
+    return HEPConfig(
+        input_features={
+            "observation.point_cloud": PolicyFeature(FeatureType.STATE, (N_POINTS, 6)),
+            "observation.state": PolicyFeature(FeatureType.STATE, (10,)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))},
+        **{**SMALL, **overrides},
+    )
+
+
+def block_scenes(seeds=(0, 1)):
+    """Synthetic pick scenes (cloud, 3-step state history) of the given episode seeds, batched."""
+    clouds, states = [], []
+    for seed in seeds:
+        c, st, _ = episode(seed, N_POINTS)
+        clouds.append(torch.from_numpy(c[5]))
+        states.append(torch.from_numpy(st[3:6]))
+    return torch.stack(clouds), torch.stack(states)
+
+
+def run(policy, cloud, states, noise):
+    torch.manual_seed(0)  # the voxelizer's random subsets
+    batch = {"observation.point_cloud": cloud, "observation.state": states}
+    return policy.predict_action_chunk(batch, noise=noise), policy.predict_keypose(batch)
+
+
+def assert_unique_argmax(policy, cloud):
+    torch.manual_seed(0)
+    top = policy.model.keypose_logits(cloud).flatten(1).topk(2).values
+    assert bool((top[:, 0] - top[:, 1] > 1e-3).all()), "test scene has a (near-)tied keypose argmax"
+
+
+def rotate_about_center(x, quarter_turns):
+    angle = quarter_turns * math.pi / 2
+    if x.shape[-1] == 6:
+        return rotate_points_z(x, angle, center=CENTER)
+    y = x.clone()
+    y[..., :3] -= CENTER
+    y = POSE10.rotate_z(y, angle)
+    y[..., :3] += CENTER
+    return y
+
+
+def relative_error(a, b):
+    return float((a - b).norm() / b.norm().clamp_min(1e-12))
+
+
+@pytest.mark.parametrize("quarter_turns", [1, 2, 3])
+def test_predict_action_chunk_is_rotation_equivariant(closed_loop_run, quarter_turns):
+    trained_policy, _ = closed_loop_run
+    cloud, states = block_scenes()
+    assert_unique_argmax(trained_policy, cloud)
+    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(1))
+    actions, keypose = run(trained_policy, cloud, states, noise)
+    rot = lambda x: rotate_about_center(x, quarter_turns)  # noqa: E731
+    # the initial noise lives in the keypose frame: rotate it as a pose (about the frame origin)
+    actions_r, keypose_r = run(trained_policy, rot(cloud), rot(states), POSE10.rotate_z(noise, quarter_turns * math.pi / 2))
+    k = torch.cat([keypose, torch.zeros(2, 7)], -1).unsqueeze(1)
+    assert relative_error(keypose_r, rot(k)[:, 0, :3]) < 1e-5
+    assert relative_error(actions_r, rot(actions)) < 1e-4
+
+
+def test_predict_action_chunk_is_translation_equivariant(closed_loop_run):
+    """Whole-voxel shifts move the argmax keypose and, through Frame Transfer, the actions exactly.
+
+    The sub-voxel refinement is switched off here: the U-Net's zero padding makes its logits translation
+    equivariant only up to border effects, which the soft-argmax weights would pick up (millimetres).
+    """
+    trained_policy, _ = closed_loop_run
+    cloud, states = block_scenes()
+    assert_unique_argmax(trained_policy, cloud)
+    trained_policy.config.keypose_refinement = False
+    shift = torch.tensor([1 * VOXEL, -1 * VOXEL, 1 * VOXEL])
+    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(2))
+    actions, keypose = run(trained_policy, cloud, states, noise)
+    moved = lambda x: torch.cat([x[..., :3] + shift, x[..., 3:]], -1)  # noqa: E731
+    actions_t, keypose_t = run(trained_policy, moved(cloud), moved(states), noise)
+    trained_policy.config.keypose_refinement = True
+    assert relative_error(keypose_t, keypose + shift) < 1e-5
+    assert relative_error(actions_t, moved(actions)) < 1e-4
+
+
+def test_equivariance_check_can_fail(closed_loop_run):
+    """Rotating only the cloud (not the states) must change the answer: the test above is not vacuous."""
+    trained_policy, _ = closed_loop_run
+    cloud, states = block_scenes()
+    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(1))
+    actions, _ = run(trained_policy, cloud, states, noise)
+    actions_r, _ = run(trained_policy, rotate_about_center(cloud, 1), states, noise)
+    assert relative_error(actions_r, rotate_about_center(actions, 1)) > 1e-2
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data") / "synthetic"
+    make_dataset(root, episodes=6, num_points=N_POINTS)
+    return root
+
+
+def loader(root, config, batch_size=8):
+    fps = 10
+    delta = {"observation.state": [i / fps for i in config.observation_delta_indices],
+             "observation.point_cloud": [i / fps for i in config.observation_delta_indices],
+             "action": [i / fps for i in config.action_delta_indices]}
+    ds = LeRobotDataset("local/hep_synthetic", root=root, delta_timestamps=delta)
+    return ds, torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=True, generator=torch.Generator().manual_seed(0))
+
+
+def train(root, mode, steps=30):
+    torch.manual_seed(0)
+    config = make_config(control_mode=mode, open_loop_max_segment=24)
+    ds, dl = loader(root, config)
+    pre, _ = make_hep_pre_post_processors(config, ds.meta.stats)
+    policy = HEPPolicy(config)
+    policy.use_keyframes_from(root)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=3e-3)
+    history = []
+    while len(history) < steps:
+        for batch in dl:
+            loss, info = policy.forward(pre(batch))
+            assert set(info) >= {"loss_high", "loss_low", "keypose_error_m"}
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            history.append((info["loss_high"], info["loss_low"]))
+            if len(history) == steps:
+                break
+    return policy.eval(), history
+
+
+@pytest.fixture(scope="module")
+def closed_loop_run(dataset):
+    """A closed-loop policy trained for 30 steps (trained weights also make the keypose argmax unique)."""
+    return train(dataset, "closed_loop")
+
+
+@pytest.mark.parametrize("mode", ["closed_loop", "open_loop"])
+def test_training_lowers_the_loss(dataset, closed_loop_run, mode):
+    _, history = closed_loop_run if mode == "closed_loop" else train(dataset, mode)
+    first, last = torch.tensor(history[:5]).mean(0), torch.tensor(history[-5:]).mean(0)
+    assert last[0] < 0.6 * first[0], f"L_high did not drop: {first[0]:.3f} -> {last[0]:.3f}"
+    assert last[1] < first[1], f"L_low did not drop: {first[1]:.3f} -> {last[1]:.3f}"
+
+
+def test_forward_without_dataset_names_the_fix(dataset):
+    config = make_config()
+    ds, dl = loader(dataset, config)
+    pre, _ = make_hep_pre_post_processors(config, ds.meta.stats)
+    with pytest.raises(ValueError, match="use_keyframes_from"):
+        HEPPolicy(config).forward(pre(next(iter(dl))))
+
+
+def test_save_load_reproduces_actions(tmp_path, dataset):
+    from lerobot.policies.factory import make_pre_post_processors
+
+    config = make_config()
+    ds, _ = loader(dataset, config)
+    torch.manual_seed(0)
+    policy = HEPPolicy(config).eval()
+    pre, post = make_hep_pre_post_processors(config, ds.meta.stats)
+    policy.save_pretrained(tmp_path)
+    pre.save_pretrained(tmp_path)
+    post.save_pretrained(tmp_path)
+    loaded = HEPPolicy.from_pretrained(tmp_path).eval()
+    pre2, post2 = make_pre_post_processors(loaded.config, pretrained_path=str(tmp_path))
+    for (k1, v1), (k2, v2) in zip(policy.state_dict().items(), loaded.state_dict().items(), strict=True):
+        assert k1 == k2 and torch.equal(v1, v2), k1
+    frame = ds[7]
+    obs = {"observation.point_cloud": frame["observation.point_cloud"][-1], "observation.state": frame["observation.state"][-1]}
+    out = []
+    for p, pr, po in ((policy, pre, post), (loaded, pre2, post2)):
+        torch.manual_seed(123)
+        p.reset()
+        out.append(torch.stack([po(p.select_action(pr(dict(obs)))) for _ in range(3)]))
+    assert out[0].shape == (3, 1, 10)
+    assert torch.equal(out[0], out[1])
+    step_names = [s.__class__.__name__ for s in pre2.steps]
+    assert "HEPPointCloudProcessorStep" in step_names and "NormalizerProcessorStep" in step_names
+
+
+def test_select_action_queue_and_reset():
+    torch.manual_seed(0)
+    policy = HEPPolicy(make_config(n_action_steps=4)).eval()
+    cloud, states = block_scenes(seeds=(0,))
+    obs = {"observation.point_cloud": cloud, "observation.state": states[:, -1]}
+    chunk_calls = []
+    original = policy.predict_action_chunk
+    policy.predict_action_chunk = lambda batch, noise=None: chunk_calls.append(1) or original(batch, noise)
+    actions = [policy.select_action(obs) for _ in range(5)]
+    assert all(a.shape == (1, 10) for a in actions)
+    assert len(chunk_calls) == 2  # one chunk of 4, then a new one
+    policy.reset()
+    assert len(policy._queues["action"]) == 0 and len(policy._queues["observation.state"]) == 0
+
+
+@pytest.mark.parametrize(
+    "ablation",
+    [dict(use_equivariance=False), dict(use_frame_transfer=False), dict(use_stacked_voxels=False),
+     dict(use_equivariance=False, use_frame_transfer=False), dict(action_layout="xyz_gripper")],
+)
+def test_ablations_build_and_run(ablation):
+    config = make_config(**ablation)
+    if ablation.get("action_layout") == "xyz_gripper":
+        config.input_features["observation.state"] = PolicyFeature(FeatureType.STATE, (4,))
+        config.output_features["action"] = PolicyFeature(FeatureType.ACTION, (4,))
+    policy = HEPPolicy(config).eval()
+    cloud, states = block_scenes(seeds=(0,))
+    states = states[..., : config.layout.dim]
+    actions = policy.predict_action_chunk({"observation.point_cloud": cloud, "observation.state": states})
+    assert actions.shape == (1, config.n_action_steps, config.layout.dim)
+    assert torch.isfinite(actions).all()

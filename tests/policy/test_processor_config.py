@@ -1,0 +1,109 @@
+import pytest
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.processor import TransitionKey
+
+from lerobot_hep.policy.configuration_hep import HEPConfig
+from lerobot_hep.policy.processor_hep import HEPPointCloudProcessorStep, make_hep_pre_post_processors
+
+WS_MIN, WS_MAX = (0.3, -0.2, -0.02), (0.7, 0.2, 0.38)
+
+
+def features(n_points=64, cloud_shape=None, state_dim=10):
+    return {
+        "observation.point_cloud": PolicyFeature(FeatureType.STATE, cloud_shape or (n_points, 6)),
+        "observation.state": PolicyFeature(FeatureType.STATE, (state_dim,)),
+    }
+
+
+def config(**kw):
+    return HEPConfig(device="cpu", input_features=features(), output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))},
+                     num_points=64, **kw)
+
+
+def cloud_inside(n, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    xyz = torch.tensor(WS_MIN) + torch.rand(n, 3, generator=g) * (torch.tensor(WS_MAX) - torch.tensor(WS_MIN))
+    return torch.cat([xyz, torch.rand(n, 3, generator=g)], -1)
+
+
+def step():
+    return HEPPointCloudProcessorStep(workspace_min=WS_MIN, workspace_max=WS_MAX, num_points=64)
+
+
+def test_single_unbatched_cloud_is_cropped_and_resampled():
+    inside = cloud_inside(200)
+    outside = inside.clone()
+    outside[:, 0] += 1.0
+    out = step().observation({"observation.point_cloud": torch.cat([inside, outside]).numpy()})
+    cloud = out["observation.point_cloud"]
+    assert cloud.shape == (1, 64, 6)
+    assert bool(((cloud[..., :3] >= torch.tensor(WS_MIN)) & (cloud[..., :3] <= torch.tensor(WS_MAX))).all())
+    # every kept point is one of the inside points
+    assert bool((cloud[0][:, None, :] == inside[None]).all(-1).any(-1).all())
+
+
+def test_history_batch_keeps_last_step_and_passes_clean_clouds_unchanged():
+    batch = torch.stack([cloud_inside(64, 1), cloud_inside(64, 2)]).unsqueeze(0).repeat(3, 1, 1, 1)
+    out = step().observation({"observation.point_cloud": batch})["observation.point_cloud"]
+    assert torch.equal(out, batch[:, -1])
+
+
+@pytest.mark.parametrize(
+    ("obs", "message"),
+    [
+        ({"observation.state": torch.zeros(10)}, "no point cloud 'observation.point_cloud'"),
+        ({"observation.point_cloud": torch.zeros(64, 3)}, r"must have shape \(N, 6\)"),
+        ({"observation.point_cloud": torch.full((64, 6), float("nan"))}, "64 points with NaN or inf"),
+        ({"observation.point_cloud": cloud_inside(64) + torch.tensor([5.0, 0, 0, 0, 0, 0])}, "no point inside the workspace"),
+    ],
+)
+def test_bad_clouds_raise_clear_errors(obs, message):
+    with pytest.raises(ValueError, match=message):
+        step().observation(obs)
+
+
+def test_normalization_round_trip_and_symmetry():
+    stats = {
+        "observation.state": {"min": torch.tensor([0.3, -0.2, 0.0] + [-1.0] * 6 + [0.0]), "max": torch.tensor([0.7, 0.2, 0.4] + [1.0] * 6 + [1.0]),
+                              "mean": torch.zeros(10), "std": torch.ones(10)},
+        "action": {"min": torch.tensor([0.3, -0.2, 0.0] + [-1.0] * 6 + [0.0]), "max": torch.tensor([0.7, 0.2, 0.4] + [1.0] * 6 + [1.0]),
+                   "mean": torch.zeros(10), "std": torch.ones(10)},
+    }
+    pre, post = make_hep_pre_post_processors(config(), stats)
+    names = {type(s).__name__ for s in pre.steps} | {type(s).__name__ for s in post.steps}
+    assert {"NormalizerProcessorStep", "UnnormalizerProcessorStep", "DeviceProcessorStep",
+            "RenameObservationsProcessorStep", "HEPPointCloudProcessorStep"} <= names
+    action = torch.tensor([[0.55, -0.1, 0.2, 1, 0, 0, -1, 0, 0, 0.25]])
+    normalizer = next(s for s in pre.steps if type(s).__name__ == "NormalizerProcessorStep")
+    normed = normalizer({TransitionKey.OBSERVATION: {}, TransitionKey.ACTION: action})[TransitionKey.ACTION]
+    assert torch.allclose(normed[:, :9], action[:, :9])  # xyz and rotation are untouched (symmetry-safe)
+    assert torch.allclose(normed[:, 9], torch.tensor([-0.5]))  # gripper min-max to [-1, 1]
+    assert torch.allclose(post(normed), action, atol=1e-6)
+
+
+def test_validate_features_names_the_problem():
+    with pytest.raises(ValueError, match="observation.point_cloud"):
+        HEPConfig(device="cpu", input_features={"observation.state": PolicyFeature(FeatureType.STATE, (10,))},
+                  output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))}).validate_features()
+    with pytest.raises(ValueError, match=r"'observation.state' must have shape \(10,\)"):
+        HEPConfig(device="cpu", input_features=features(state_dim=7),
+                  output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))}).validate_features()
+    with pytest.raises(ValueError, match=r"must have shape \(N, 6\)"):
+        HEPConfig(device="cpu", input_features=features(cloud_shape=(64, 3)),
+                  output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))}).validate_features()
+    with pytest.raises(ValueError, match="'action' output"):
+        HEPConfig(device="cpu", input_features=features(), output_features={}).validate_features()
+
+
+def test_config_defaults_and_checks():
+    c = config()
+    assert (c.grid_size, c.max_points_per_voxel, c.group_order, c.horizon, c.n_state_history) == (64, 6, 8, 18, 3)
+    assert c.n_action_steps == 9 and config(control_mode="open_loop").n_action_steps == 18
+    assert (c.optimizer_lr, c.optimizer_weight_decay, c.num_train_timesteps) == (1e-4, 5e-4, 100)
+    with pytest.raises(ValueError, match="square in x and y"):
+        config(workspace_max=(0.8, 0.2, 0.38))
+    with pytest.raises(ValueError, match="control_mode"):
+        config(control_mode="sometimes")
+    with pytest.raises(ValueError, match="group_order"):
+        config(group_order=2)

@@ -1,0 +1,79 @@
+"""Scripted experts succeed; keyframes are where PerAct's discovery looks; tasks randomize."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from lerobot_hep.sim.registration import TASK_NAMES  # noqa: E402
+from lerobot_hep.sim.scene import UR5eScene  # noqa: E402
+from lerobot_hep.sim.tasks import TASKS, make_task  # noqa: E402
+from lerobot_hep.sim.transforms import from_pose10  # noqa: E402
+
+
+def run_expert(scene, task, seed):
+    """Returns (success, actions (T, 10), states (T, 10), expert)."""
+    scene.reset(seed)
+    expert = task.make_expert(scene)
+    actions, states = [], []
+    for _ in range(min(len(expert), task.max_steps)):
+        a = expert.act()
+        actions.append(a)
+        pos, rot = scene.ee_pose()
+        states.append(np.r_[pos, scene.gripper_position()])
+        scene.set_ee_target(*from_pose10(a))
+        scene.step_control()
+    return task.is_success(scene), np.array(actions), np.array(states), expert
+
+
+def test_registry_matches_gym_names():
+    assert set(TASKS) == set(TASK_NAMES)
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_expert_succeeds(name):
+    task = make_task(name)
+    scene = UR5eScene(task)
+    try:
+        for seed in (0, 1):
+            ok, actions, _, expert = run_expert(scene, task, seed)
+            assert ok, f"{name} expert failed on seed {seed}"
+            assert len(expert) <= task.max_steps
+            # Speed limit: consecutive targets never jump more than 4 cm (10 Hz).
+            assert np.abs(np.diff(actions[:, :3], axis=0)).max() < 0.04
+    finally:
+        scene.close()
+
+
+def test_keyframes_are_still_with_stable_gripper():
+    """At the end of each keyframe hold the commanded pose and gripper are unchanged for >= 2 steps."""
+    task = make_task("pick_lift")
+    scene = UR5eScene(task)
+    try:
+        _, actions, states, expert = run_expert(scene, task, 4)
+        for k in expert.keyframe_steps[:-1]:
+            assert np.allclose(actions[k], actions[k - 1]) and np.allclose(actions[k - 1], actions[k - 2])
+        # The gripper closes exactly once (the "close" keyframe) and the measured gripper follows.
+        changes = np.flatnonzero(np.diff(actions[:, 9]))
+        assert len(changes) == 1
+        assert states[-1, 3] > 0.3  # holding the 45 mm block (pads stop at ~0.47)
+    finally:
+        scene.close()
+
+
+def test_reset_randomizes_positions_and_yaw():
+    task = make_task("pick_lift")
+    scene = UR5eScene(task)
+    try:
+        poses = []
+        for seed in range(4):
+            scene.reset(seed)
+            poses.append((*task.block_pos[:2], task.block_yaw))
+        poses = np.array(poses)
+        assert np.all(poses[:, 0] >= 0.38) and np.all(poses[:, 0] <= 0.62)
+        assert np.all(np.abs(poses[:, 1]) <= 0.12)
+        assert np.ptp(poses[:, 2]) > 0.5 and np.ptp(poses[:, 0]) > 0.01
+        scene.reset(2)
+        assert np.allclose(task.block_pos[:2], poses[2, :2])  # same seed, same episode
+    finally:
+        scene.close()
