@@ -6,6 +6,7 @@ LeRobot's CLIs import it through the ``lerobot_policy_hep`` shim.
 """
 
 from .policy.configuration_hep import HEPConfig
+from .sim.config import HEPSimEnvConfig
 
-__all__ = ["HEPConfig"]
+__all__ = ["HEPConfig", "HEPSimEnvConfig"]
 __version__ = "0.1.0"

@@ -127,8 +127,8 @@ class HEPConfig(PreTrainedConfig):
                 "the workspace must be square in x and y (got extents "
                 f"{hi[0] - lo[0]:.3f} x {hi[1] - lo[1]:.3f}) so that rotations about z map the grid onto itself"
             )
-        if self.group_order != 1 and self.group_order < 3:
-            raise ValueError(f"group_order must be 1 or >= 3 (C2 has no planar irrep), got {self.group_order}")
+        if self.group_order < 1:
+            raise ValueError(f"group_order must be >= 1 (the order of C_N), got {self.group_order}")
         for name in ("grid_size", "local_grid_size"):
             size, levels = getattr(self, name), len(self.unet_widths if name == "grid_size" else self.local_encoder_widths)
             if size % 2 ** (levels - 1):

@@ -150,6 +150,18 @@ def _state_history(state: Tensor) -> Tensor:
     return state.unsqueeze(1) if state.dim() == 2 else state
 
 
+def make_noise_scheduler(config: HEPConfig) -> DDPMScheduler | DDIMScheduler:
+    """The diffusers scheduler named by ``config.noise_scheduler_type`` (both share the training noise schedule)."""
+    cls = DDIMScheduler if config.noise_scheduler_type == "DDIM" else DDPMScheduler
+    return cls(
+        num_train_timesteps=config.num_train_timesteps,
+        beta_schedule=config.beta_schedule,
+        clip_sample=config.clip_sample,
+        clip_sample_range=config.clip_sample_range,
+        prediction_type=config.prediction_type,
+    )
+
+
 # Buffers that hold learned state; escnn's other buffers (sampled filter bases, index maps, change-of-basis
 # matrices, and the filters it expands in eval mode) are rebuilt from the architecture.
 _LEARNED_BUFFERS = ("running_mean", "running_var", "num_batches_tracked")
@@ -207,14 +219,7 @@ class HEPModel(nn.Module):
             kernel_size=config.kernel_size,
             n_groups=config.n_groups,
         )
-        scheduler_cls = DDIMScheduler if config.noise_scheduler_type == "DDIM" else DDPMScheduler
-        self.noise_scheduler = scheduler_cls(
-            num_train_timesteps=config.num_train_timesteps,
-            beta_schedule=config.beta_schedule,
-            clip_sample=config.clip_sample,
-            clip_sample_range=config.clip_sample_range,
-            prediction_type=config.prediction_type,
-        )
+        self.noise_scheduler = make_noise_scheduler(config)
         self._persist_learned_buffers_only()
         self.register_load_state_dict_post_hook(lambda module, _keys: module._refresh_cached_filters())
 

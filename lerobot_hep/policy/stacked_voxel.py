@@ -121,6 +121,8 @@ class StackedVoxelEncoder(nn.Module):
         x = self.point_inputs(cloud)
         mask = cloud.point_mask
         M, K, C = x.shape
+        if M == 0:  # no point in the grid (e.g. an empty local window above the keypose): all voxels empty
+            return x.new_zeros(0, self.out_type.size)
         if not self.stacked:
             w = mask.unsqueeze(-1).to(x.dtype)
             count = w.sum(1).clamp_min(1.0)

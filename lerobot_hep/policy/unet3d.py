@@ -19,6 +19,7 @@ import itertools
 import math
 from collections.abc import Sequence
 
+import torch
 from escnn import nn as enn
 from torch import Tensor, nn
 
@@ -119,6 +120,8 @@ class EquivariantUNet3D(nn.Module):
         widths: regular fields per level, e.g. ``(8, 16, 32)``; ``len(widths) - 1`` poolings.
         kernel_size: conv kernel size (odd).
         full_basis: complete kernel basis (default: only for ``N = 1``), see module doc.
+        zero_init_head: start from all-zero logits (a uniform heatmap, cross-entropy ``log G^3``) rather than
+            He-initialised logits of arbitrary scale, so the first training steps learn instead of unlearning.
     """
 
     def __init__(
@@ -127,6 +130,7 @@ class EquivariantUNet3D(nn.Module):
         widths: Sequence[int] = (8, 16, 32),
         kernel_size: int = 3,
         full_basis: bool | None = None,
+        zero_init_head: bool = True,
     ) -> None:
         super().__init__()
         self.in_type = in_type
@@ -146,9 +150,12 @@ class EquivariantUNet3D(nn.Module):
         self.head = equivariant_conv3d(
             self.pool.out_type, enn.FieldType(gspace, [gspace.trivial_repr]), 1, full_basis=full_basis
         )
+        if zero_init_head:
+            with torch.no_grad():
+                self.head.weights.zero_()
 
     def forward(self, x: enn.GeometricTensor) -> Tensor:
-        """``GeometricTensor`` ``(B, C, G, G, G)`` (escnn order) -> logits ``(B, G, G, G)`` indexed ``[b, ix, iy, iz]``."""
+        """``GeometricTensor`` ``(B, C, G, G, G)`` (escnn order) -> logits ``(B, G, G, G)``, ``[b, ix, iy, iz]``."""
         _check_grid(x, self.in_type, len(self.widths))
         skips = []
         for block in self.down:

@@ -9,8 +9,8 @@ Grid convention (used by every module of the policy):
 * The x and y extents must be equal (so equal voxel sizes): then a 90-degree rotation about the vertical axis through
   the box centre maps voxel centres onto voxel centres and the grid onto itself. A scene rotation by +90 degrees
   (x -> y) moves the content of voxel ``(ix, iy, iz)`` to ``(G - 1 - iy, ix, iz)``; on a grid tensor indexed
-  ``[..., x, y, z]`` that is exactly ``torch.rot90(grid, k=1, dims=(x_dim, y_dim))``. A translation by ``k`` whole voxels
-  shifts indices by ``k``.
+  ``[..., x, y, z]`` that is exactly ``torch.rot90(grid, k=1, dims=(x_dim, y_dim))``. A translation by ``k`` whole
+  voxels shifts indices by ``k``.
 * Dense grids are indexed ``[..., x, y, z]`` in this package; escnn's 3-D grids are ``[..., -z, -y, x]``.
   :func:`xyz_grid_to_escnn` / :func:`escnn_grid_to_xyz` are the only place that conversion happens.
 """

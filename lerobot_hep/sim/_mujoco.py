@@ -1,11 +1,9 @@
-"""Import mujoco for headless use: choose EGL when no GL backend was set (must happen before ``import mujoco``)."""
+"""Import mujoco for headless use: ``MUJOCO_GL=egl`` unless a backend was chosen (must precede ``import mujoco``;
+mujoco then sets ``PYOPENGL_PLATFORM`` to match). Use ``MUJOCO_GL=osmesa`` where EGL is missing."""
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"] if os.environ["MUJOCO_GL"] != "glfw" else "")
-if not os.environ["PYOPENGL_PLATFORM"]:
-    del os.environ["PYOPENGL_PLATFORM"]
 
 import mujoco  # noqa: E402
 

@@ -74,8 +74,6 @@ class HEPSimEnvConfig(EnvConfig):
 
     @property
     def gym_kwargs(self) -> dict:
-        from lerobot_hep.sim.registration import TASK_NAMES as _  # noqa: F401  (ids registered in subprocesses)
-
         kwargs = {
             "num_points": self.num_points,
             "observation_height": self.observation_height,

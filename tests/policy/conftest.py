@@ -23,6 +23,7 @@ def pytest_configure(config):
     config.addinivalue_line("filterwarnings", "ignore:.*block_diag.*:DeprecationWarning")
     config.addinivalue_line("filterwarnings", "ignore:.*py3nj.*:UserWarning")
 
+
 GRID = 16
 BOUNDS_MIN = torch.tensor([-0.4, -0.4, 0.0], dtype=torch.float64)
 BOUNDS_MAX = torch.tensor([0.4, 0.4, 0.48], dtype=torch.float64)

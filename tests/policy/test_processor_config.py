@@ -106,4 +106,4 @@ def test_config_defaults_and_checks():
     with pytest.raises(ValueError, match="control_mode"):
         config(control_mode="sometimes")
     with pytest.raises(ValueError, match="group_order"):
-        config(group_order=2)
+        config(group_order=0)

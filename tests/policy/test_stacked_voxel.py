@@ -134,3 +134,12 @@ def test_validation(box):
     with pytest.raises(ValueError):
         enc(cloud)  # 1 extra channel, encoder expects 3
     assert math.isclose(enc._offset_scale[0].item(), 1 / 0.05, rel_tol=1e-6)
+
+
+@pytest.mark.parametrize("stacked", [True, False])
+def test_an_empty_cloud_gives_an_all_zero_grid(stacked):
+    """A keypose window with no point in it (e.g. above the scene) must not crash the low level."""
+    enc = StackedVoxelEncoder(4, out_fields=2, hidden_fields=2, voxel_size=(0.05, 0.05, 0.05), stacked=stacked)
+    far = torch.full((2, 10, 6), 5.0)
+    grid = enc(voxelize(far, (-0.4, -0.4, -0.4), (0.4, 0.4, 0.4), 16, 4))
+    assert grid.tensor.shape == (2, 8, 16, 16, 16) and not grid.tensor.any()

@@ -33,7 +33,7 @@ def _element(in_type, k):
 @pytest.mark.parametrize("mode", ["eval", "train"])
 def test_unet_logits_rotate_with_the_grid(in_type, box, mode):
     torch.manual_seed(0)
-    net = EquivariantUNet3D(in_type, WIDTHS).train(mode == "train")
+    net = EquivariantUNet3D(in_type, WIDTHS, zero_init_head=False).train(mode == "train")
     x = _random_input(in_type)
     with torch.no_grad():
         base = net(x)
@@ -49,7 +49,7 @@ def test_unet_from_point_cloud_end_to_end(box):
     """Rotating the scene about the box's centre axis rotates the heatmap: argmax moves to (G-1-iy, ix, iz)."""
     torch.manual_seed(0)
     enc = StackedVoxelEncoder(N, 2, 4, voxel_size=tuple(box.voxel.tolist())).eval()
-    net = EquivariantUNet3D(enc.out_type, WIDTHS).eval()
+    net = EquivariantUNet3D(enc.out_type, WIDTHS, zero_init_head=False).eval()
     pts = box.make_cloud(1, 300, seed=1)
 
     def heat(p):
@@ -66,19 +66,19 @@ def test_unet_from_point_cloud_end_to_end(box):
 
 @pytest.mark.parametrize("side", [24, 32])
 def test_unet_grid_sizes(in_type, side):
-    net = EquivariantUNet3D(in_type, (1, 2, 2)).eval()
+    net = EquivariantUNet3D(in_type, (1, 2, 2), zero_init_head=False).eval()
     with torch.no_grad():
         assert net(_random_input(in_type, 1, side)).shape == (1, side, side, side)
 
 
 def test_unet_rejects_indivisible_grid(in_type):
-    net = EquivariantUNet3D(in_type, WIDTHS)
+    net = EquivariantUNet3D(in_type, WIDTHS, zero_init_head=False)
     with pytest.raises(ValueError):
         net(_random_input(in_type, 1, 18))
 
 
 def test_unet_trains(in_type):
-    net = EquivariantUNet3D(in_type, WIDTHS).train()
+    net = EquivariantUNet3D(in_type, WIDTHS, zero_init_head=False).train()
     logits = net(_random_input(in_type, 2))
     target = torch.tensor([5 * 256 + 3 * 16 + 2, 100])
     loss = torch.nn.functional.cross_entropy(logits.flatten(1), target)
@@ -134,5 +134,12 @@ def test_trivial_group_networks_run():
     ft = enn.FieldType(gs, 2 * [gs.regular_repr])
     x = enn.GeometricTensor(torch.randn(1, 2, 16, 16, 16), ft)
     with torch.no_grad():
-        assert EquivariantUNet3D(ft, (8, 8)).eval()(x).shape == (1, 16, 16, 16)
+        assert EquivariantUNet3D(ft, (8, 8), zero_init_head=False).eval()(x).shape == (1, 16, 16, 16)
         assert EquivariantGridEncoder(ft, (8, 8), 5, grid_size=16).eval()(x).shape == (1, 5)
+
+
+def test_default_head_starts_from_a_uniform_heatmap():
+    g = gspaces.rot2dOnR3(4)
+    ft = enn.FieldType(g, [g.regular_repr])
+    logits = EquivariantUNet3D(ft, (1, 2)).eval()(enn.GeometricTensor(torch.randn(2, 4, 8, 8, 8), ft))
+    assert torch.allclose(logits, logits.flatten(1)[:, :1, None, None])  # one constant per sample: uniform softmax

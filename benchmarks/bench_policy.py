@@ -1,0 +1,189 @@
+"""Speed of HEP's building blocks and of the whole policy, with LeRobot's diffusion policy as the baseline.
+
+Prints, for the CPU preset (configs/hep_cpu.json) and the paper config (HEPConfig defaults):
+  voxelization ms for 4k / 16k / 64k points, training ms per sample (batch 16 forward + backward + AdamW step),
+  inference ms per chunk with DDPM-100 and with the fast sampler (DDIM-10),
+and the same training / inference figures for LeRobot's ``diffusion`` policy (its default network, one 120x160
+camera + 10-D state, no pretrained backbone download), measured in the same process, then the ratios.
+
+    .venv/bin/python benchmarks/bench_policy.py                 # CPU preset + diffusion baseline
+    .venv/bin/python benchmarks/bench_policy.py --paper         # also the paper config (slow on a CPU)
+    .venv/bin/python benchmarks/bench_policy.py --device cuda --paper
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+
+from lerobot_hep.policy.configuration_hep import HEPConfig
+from lerobot_hep.policy.voxelize import voxelize
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def timed(fn, repeats: int, device: str) -> float:
+    """Median seconds of ``fn()`` over ``repeats`` runs after one warm-up run."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        if device == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        fn()
+        if device == "cuda":
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def random_cloud(batch: int, n: int, config: HEPConfig, device: str) -> torch.Tensor:
+    lo, hi = torch.tensor(config.workspace_min), torch.tensor(config.workspace_max)
+    xyz = lo + torch.rand(batch, n, 3) * (hi - lo)
+    return torch.cat([xyz, torch.rand(batch, n, 3)], -1).to(device)
+
+
+def hep_config(preset: str, device: str, **overrides) -> HEPConfig:
+    fields = {}
+    if preset == "cpu":
+        fields = json.loads((ROOT / "configs" / "hep_cpu.json").read_text())["policy"]
+        fields.pop("type")
+    fields.update(device=device, **overrides)
+    n = fields.get("num_points", 4096)
+    return HEPConfig(
+        input_features={
+            "observation.point_cloud": PolicyFeature(FeatureType.STATE, (n, 6)),
+            "observation.state": PolicyFeature(FeatureType.STATE, (10,)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))},
+        **fields,
+    )
+
+
+def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool) -> dict:
+    from lerobot_hep.policy.modeling_hep import HEPModel, make_noise_scheduler
+
+    out: dict[str, float] = {}
+    config = hep_config(preset, device)
+    for n in (4096, 16384, 65536):
+        cloud = random_cloud(1, n, config, device)
+        out[f"voxelize_{n // 1024}k_ms"] = 1e3 * timed(
+            lambda cloud=cloud: voxelize(cloud, config.workspace_min, config.workspace_max, config.grid_size,
+                                         config.max_points_per_voxel), repeats, device)
+    start = time.perf_counter()
+    model = HEPModel(config).to(device)
+    out["build_s"] = time.perf_counter() - start
+    out["params_M"] = sum(p.numel() for p in model.parameters()) / 1e6
+    if train:
+        cloud = random_cloud(batch, config.num_points, config, device)
+        states = torch.randn(batch, config.n_state_history, 10, device=device) * 0.05
+        states[..., :3] += torch.tensor([0.5, 0.0, 0.2], device=device)
+        actions = states[:, -1:].repeat(1, config.horizon, 1)
+        keypose = states[:, -1, :3]
+        optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
+
+        def step():
+            high, low, _ = model.compute_loss(cloud, states, actions, keypose)
+            optimizer.zero_grad()
+            (high + low).backward()
+            optimizer.step()
+
+        out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
+    model.eval()
+    cloud = random_cloud(1, config.num_points, config, device)
+    states = torch.zeros(1, config.n_state_history, 10, device=device)
+    for name, sched, steps in (("ddpm100", "DDPM", 100), ("ddim10", "DDIM", 10)):
+        fast = hep_config(preset, device, noise_scheduler_type=sched, num_inference_steps=steps)
+        model.config, model.noise_scheduler = fast, make_noise_scheduler(fast)
+        with torch.no_grad():
+            out[f"chunk_{name}_ms"] = 1e3 * timed(lambda: model.generate(cloud, states), max(1, repeats // 2), device)
+    return out
+
+
+def bench_diffusion(device: str, batch: int, repeats: int, chunk_steps: tuple[int, ...]) -> dict:
+    """LeRobot's diffusion policy with its default network on one 120x160 camera and a 10-D state."""
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+    from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+
+    out: dict[str, float] = {}
+    config = DiffusionConfig(
+        device=device,
+        pretrained_backbone_weights=None,  # nothing is downloaded
+        input_features={
+            "observation.images.front": PolicyFeature(FeatureType.VISUAL, (3, 120, 160)),
+            "observation.state": PolicyFeature(FeatureType.STATE, (10,)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))},
+        crop_shape=(112, 144),
+    )
+    policy = DiffusionPolicy(config).to(device)
+    out["params_M"] = sum(p.numel() for p in policy.parameters()) / 1e6
+    t = config.n_obs_steps
+    batch_data = {
+        "observation.images.front": torch.rand(batch, t, 3, 120, 160, device=device),
+        "observation.state": torch.randn(batch, t, 10, device=device),
+        "action": torch.randn(batch, config.horizon, 10, device=device),
+        "action_is_pad": torch.zeros(batch, config.horizon, dtype=torch.bool, device=device),
+    }
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4)
+
+    def step():
+        loss, _ = policy.forward(batch_data)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
+    policy.eval()
+    single = {k: v[:1] for k, v in batch_data.items() if k.startswith("observation")}
+    for steps in chunk_steps:
+        policy.diffusion.num_inference_steps = steps
+        with torch.no_grad():
+            out[f"chunk_{steps}steps_ms"] = 1e3 * timed(
+                lambda: policy.diffusion.generate_actions(single), 1, device)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--paper", action="store_true", help="also benchmark the paper config (64^3, C8)")
+    parser.add_argument("--paper-train", action="store_true", help="include paper-config training (GPU advised)")
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--diffusion-chunk-steps", default="100,10", help="sampling steps timed for the baseline")
+    parser.add_argument("--json", type=Path, help="also write the figures here")
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    print(f"device={args.device} torch threads={torch.get_num_threads()}")
+    results = {"hep_cpu": bench_hep("cpu", args.device, args.batch, args.repeats, train=True)}
+    if args.paper:
+        results["hep_paper"] = bench_hep("paper", args.device, args.batch, args.repeats, train=args.paper_train)
+    steps = tuple(int(s) for s in args.diffusion_chunk_steps.split(","))
+    results["diffusion"] = bench_diffusion(args.device, args.batch, args.repeats, steps)
+    for name, figures in results.items():
+        print(f"\n[{name}]")
+        for key, value in figures.items():
+            print(f"  {key:28s} {value:12.2f}")
+    base = results["diffusion"]
+    print("\n[ratios: diffusion / hep_cpu (higher = HEP faster)]")
+    hep = results["hep_cpu"]
+    print(f"  train_ms_per_sample          {base['train_ms_per_sample'] / hep['train_ms_per_sample']:12.2f}")
+    if "chunk_100steps_ms" in base:
+        print(f"  chunk DDPM-100 vs 100 steps  {base['chunk_100steps_ms'] / hep['chunk_ddpm100_ms']:12.2f}")
+        print(f"  chunk HEP DDIM-10 vs 100     {base['chunk_100steps_ms'] / hep['chunk_ddim10_ms']:12.2f}")
+    if "chunk_10steps_ms" in base:
+        print(f"  chunk DDIM-10 vs 10 steps    {base['chunk_10steps_ms'] / hep['chunk_ddim10_ms']:12.2f}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"device": args.device, **results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""Safety layer between any command source (SpaceMouse, policy) and the arm.
+
+``clamp_command`` bounds every target: into the workspace box, then at most ``max_linear_speed * period`` metres
+and ``max_angular_speed * period`` radians away from the *measured* TCP pose (not the previous target, so a
+lagging arm can never be commanded further ahead, whatever the call rate). ``SafetyMonitor`` turns controller
+status and camera frame ages into faults: it stops the arm first, latches the fault (every later command is refused
+until reconnect) and raises an error that names it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .devices import ArmBackend, CameraFrame
+from .errors import (
+    ConnectionLostError,
+    EmergencyStopError,
+    InvalidCommandError,
+    ProtectiveStopError,
+    SafetyFault,
+    StaleFrameError,
+)
+from .pose import project_to_so3
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Workspace box (base frame, metres) for the TCP, speed limits and the camera frame age limit."""
+
+    workspace_min: tuple[float, float, float]
+    workspace_max: tuple[float, float, float]
+    max_linear_speed: float = 0.25  # m/s
+    max_angular_speed: float = 1.0  # rad/s
+    control_period_s: float = 0.1
+    max_frame_age_s: float = 0.5
+
+    def __post_init__(self):
+        lo, hi = np.asarray(self.workspace_min, float), np.asarray(self.workspace_max, float)
+        if lo.shape != (3,) or hi.shape != (3,) or not (lo < hi).all():
+            raise ValueError(f"workspace box must satisfy min < max per axis, got {self.workspace_min} .. "
+                             f"{self.workspace_max}")
+        if self.max_linear_speed <= 0 or self.max_angular_speed <= 0 or self.control_period_s <= 0:
+            raise ValueError("speed limits and control period must be positive")
+
+
+@dataclass
+class ClampResult:
+    pos: np.ndarray
+    rot: np.ndarray
+    gripper: float
+    clamped_workspace: bool
+    clamped_linear: bool
+    clamped_angular: bool
+
+
+def clamp_command(pos, rot, gripper, ref_pos, ref_rot, limits: SafetyLimits) -> ClampResult:
+    """Bound a TCP target ``(pos (3,), rot (3, 3), gripper)`` relative to the measured pose ``(ref_pos, ref_rot)``.
+
+    Raises InvalidCommandError for non-finite input. The rotation is projected to SO(3) first; the angular step is
+    limited along the geodesic (slerp), the linear step along the straight line.
+    """
+    pos = np.asarray(pos, dtype=np.float64).reshape(3)
+    rot = np.asarray(rot, dtype=np.float64).reshape(3, 3)
+    if not (np.isfinite(pos).all() and np.isfinite(rot).all() and np.isfinite(gripper)):
+        raise InvalidCommandError(f"non-finite command: pos={pos.tolist()}, gripper={gripper}")
+    ref_pos = np.asarray(ref_pos, dtype=np.float64).reshape(3)
+    ref_rot = np.asarray(ref_rot, dtype=np.float64).reshape(3, 3)
+    boxed = np.clip(pos, limits.workspace_min, limits.workspace_max)
+    clamped_ws = bool(np.any(boxed != pos))
+    step = boxed - ref_pos
+    max_step = limits.max_linear_speed * limits.control_period_s
+    dist = float(np.linalg.norm(step))
+    clamped_lin = dist > max_step
+    out_pos = ref_pos + step * (max_step / dist) if clamped_lin else boxed
+    rot = project_to_so3(rot)
+    delta = Rotation.from_matrix(rot @ ref_rot.T).as_rotvec()
+    angle = float(np.linalg.norm(delta))
+    max_angle = limits.max_angular_speed * limits.control_period_s
+    clamped_ang = angle > max_angle
+    out_rot = Rotation.from_rotvec(delta * (max_angle / angle)).as_matrix() @ ref_rot if clamped_ang else rot
+    return ClampResult(out_pos, out_rot, float(np.clip(gripper, 0.0, 1.0)), clamped_ws, clamped_lin, clamped_ang)
+
+
+class SafetyMonitor:
+    """Latches faults and stops the arm.
+
+    Args:
+        limits: the :class:`SafetyLimits`.
+        arm: the arm to stop on any fault.
+        clock: time source for frame ages (``time.monotonic``, the cameras' clock).
+    """
+
+    def __init__(self, limits: SafetyLimits, arm: ArmBackend, clock: Callable[[], float] = time.monotonic):
+        self.limits = limits
+        self.arm = arm
+        self.clock = clock
+        self.fault: SafetyFault | None = None
+
+    def halt(self) -> None:
+        """Stop the arm, never raising (used on every error path)."""
+        try:
+            self.arm.stop()
+        except Exception as e:  # noqa: BLE001  stopping must not mask the original fault
+            logger.error("arm.stop() failed while handling a fault: %s", e)
+
+    def trip(self, fault: SafetyFault) -> None:
+        """Stop, latch and raise ``fault``."""
+        self.halt()
+        if self.fault is None:
+            self.fault = fault
+        logger.error("SAFETY STOP: %s", fault)
+        raise fault
+
+    def raise_if_faulted(self) -> None:
+        if self.fault is not None:
+            raise type(self.fault)(f"{self.fault} (latched: reconnect the robot to clear)")
+
+    def check_arm(self) -> None:
+        """Raise ConnectionLostError / EmergencyStopError / ProtectiveStopError from the controller status."""
+        self.raise_if_faulted()
+        try:
+            st = self.arm.status()
+        except ConnectionLostError as e:
+            self.trip(e)
+        except Exception as e:  # noqa: BLE001  any RTDE read failure means we lost the controller
+            self.trip(ConnectionLostError(f"reading the arm status failed: {e!r}"))
+        if not st.connected:
+            self.trip(ConnectionLostError("RTDE connection to the arm lost"))
+        if st.emergency_stop:
+            self.trip(EmergencyStopError("emergency stop is active"))
+        if st.protective_stop:
+            self.trip(ProtectiveStopError("protective stop reported by the controller"))
+
+    def check_frames(self, frames: Mapping[str, CameraFrame]) -> None:
+        """Raise StaleFrameError naming every camera whose latest frame is older than ``max_frame_age_s``."""
+        now = self.clock()
+        stale = {name: now - f.timestamp for name, f in frames.items() if now - f.timestamp > self.limits.max_frame_age_s}
+        if stale:
+            ages = ", ".join(f"{n}: {a:.2f} s" for n, a in stale.items())
+            self.trip(StaleFrameError(f"stale camera frames ({ages} > {self.limits.max_frame_age_s} s)"))
+
+    def reset(self) -> None:
+        self.fault = None

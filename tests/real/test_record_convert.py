@@ -1,0 +1,154 @@
+"""lerobot-record with the sim ur5e + sim SpaceMouse, fault runs, and the point-cloud conversion."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+import lerobot_hep
+
+# Until lerobot_hep/__init__.py imports lerobot_hep.real, the CLI is launched with the plugin imported first.
+_REGISTERED = "real" in getattr(lerobot_hep, "__dict__", {})
+LAUNCH = [sys.executable, "-c", "import sys, lerobot_hep.real; from lerobot.scripts.lerobot_record import main; "
+          "sys.argv[0] = 'lerobot-record'; main()"]
+
+
+def record(root, *extra, episodes=2, timeout=180):
+    args = ["--robot.type=ur5e", "--robot.backend=sim", f"--robot.calibration_dir={root.parent / 'cal'}",
+            "--robot.sim_image_height=48", "--robot.sim_image_width=64",
+            "--teleop.type=spacemouse", "--teleop.backend=sim", f"--teleop.calibration_dir={root.parent / 'cal'}",
+            "--dataset.repo_id=local/ur5e_sim", f"--dataset.root={root}", "--dataset.fps=10",
+            f"--dataset.num_episodes={episodes}", "--dataset.episode_time_s=1.2", "--dataset.reset_time_s=0",
+            "--dataset.single_task=sweep the workspace", "--dataset.push_to_hub=false", "--play_sounds=false",
+            *extra]
+    env = {"OMP_NUM_THREADS": "2", "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "PATH": "/usr/bin:/bin"}
+    return subprocess.run(LAUNCH + args, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def load(root):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset("local/ur5e_sim", root=root, depth_output_unit="m")
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rec") / "ds"
+    proc = record(root)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return root
+
+
+def test_record_writes_state_action_rgb_depth(recorded):
+    ds = load(recorded)
+    assert ds.meta.total_episodes == 2 and ds.meta.total_frames >= 16
+    names = ds.meta.features["action"]["names"]
+    assert names == ds.meta.features["observation.state"]["names"] and names[0] == "x.pos"
+    assert ds.meta.features["observation.images.front_depth"]["info"]["depth_unit"] == "mm"
+    state = np.stack([ds[i]["observation.state"].numpy() for i in range(len(ds))])
+    action = np.stack([ds[i]["action"].numpy() for i in range(len(ds))])
+    assert np.isfinite(state).all() and np.isfinite(action).all()
+    lo, hi = np.array([0.22, -0.32, 0.02]), np.array([0.78, 0.32, 0.45])
+    assert (state[:, :3] >= lo - 0.01).all() and (state[:, :3] <= hi + 0.01).all()
+    step = np.linalg.norm(np.diff(state[:, :3], axis=0), axis=1)
+    assert step.max() <= 0.25 * 0.1 + 0.01 and step.max() > 0.002  # it moved, within the speed limit
+    # the robot tracks the teleop target within about one step
+    assert np.abs(state[1:, :3] - action[:-1, :3]).max() < 0.02
+    assert set(np.unique(action[:, 9])) <= {0.0, 1.0} and action[:, 9].max() == 1.0  # button toggled the gripper
+    item = ds[0]
+    d = item["observation.images.front_depth"]
+    assert d.shape == (1, 48, 64) and 0.3 < float(d.median()) < 3.0  # metres after decoding
+
+
+def test_convert_to_point_clouds_matches_the_sim(recorded, tmp_path):
+    from lerobot_hep.real.calibration import save_calibration
+    from lerobot_hep.real.config_ur5e import UR5eConfig
+    from lerobot_hep.real.sim_backends import ground_truth_calibration
+    from lerobot_hep.real.to_point_cloud import main as convert_main
+    from lerobot_hep.real.ur5e import UR5e
+
+    robot = UR5e(UR5eConfig(backend="sim", calibration_dir=tmp_path, sim_image_height=48, sim_image_width=64))
+    with robot:  # same scene, same seed: the first recorded frame is this reset state
+        save_calibration(ground_truth_calibration(robot.cameras), tmp_path / "calib.json")
+        ref = torch.as_tensor(robot.world.scene.point_cloud(2048, torch.Generator().manual_seed(0)))
+    dst = tmp_path / "hep"
+    convert_main(["--src", str(recorded), "--src_repo_id", "local/ur5e_sim", "--dst", str(dst),
+                  "--calibration", str(tmp_path / "calib.json"), "--num_points", "256"])
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out = LeRobotDataset("local/ur5e_hep", root=dst)
+    src = load(recorded)
+    assert out.meta.total_episodes == src.meta.total_episodes and out.meta.total_frames == src.meta.total_frames
+    assert tuple(out.meta.features["observation.point_cloud"]["shape"]) == (256, 6)
+    first = out[0]
+    cloud = first["observation.point_cloud"]
+    assert cloud.shape == (256, 6) and bool(torch.isfinite(cloud).all())
+    torch.testing.assert_close(first["observation.state"], src[0]["observation.state"])
+    torch.testing.assert_close(out[len(out) - 1]["action"], src[len(src) - 1]["action"])
+    d = torch.cdist(cloud[:, :3], ref[:, :3]).min(1).values
+    assert float(d.mean()) < 0.01  # decoded depth + calibration reproduce the simulator's own cloud
+
+
+@pytest.mark.parametrize("fault", ["--teleop.sim_disconnect_after=18",
+                                   "--robot.sim_fault=connection_lost --robot.sim_fault_after=17",
+                                   "--robot.sim_fault=protective_stop --robot.sim_fault_after=17",
+                                   "--robot.sim_fault=stale_camera --robot.sim_fault_after=17"])
+def test_fault_mid_episode_keeps_saved_episodes(tmp_path, fault):
+    root = tmp_path / "ds"
+    age = ["--robot.max_frame_age_s=0.2"] if "stale" in fault else []
+    proc = record(root, *fault.split(), *age, episodes=3)
+    assert proc.returncode != 0
+    err = proc.stderr
+    expected = {"teleop": "TeleopDisconnectedError", "connection_lost": "ConnectionLostError",
+                "protective_stop": "ProtectiveStopError", "stale_camera": "StaleFrameError"}
+    assert any(v in err for k, v in expected.items() if k in fault), err[-2000:]
+    ds = load(root)  # the episode in progress is dropped, the complete ones before it are intact and readable
+    lengths = list(ds.meta.episodes["length"])
+    assert 1 <= len(lengths) <= 2 and min(lengths) >= 4 and sum(lengths) < 18  # the fault came at step 17-18
+    states = np.stack([ds[i]["observation.state"].numpy() for i in range(len(ds))])
+    assert np.isfinite(states).all()
+    assert ds[len(ds) - 1]["observation.images.front"].shape == (3, 48, 64)
+
+
+def test_train_two_steps_and_roll_out(recorded, tmp_path):
+    """record -> convert -> lerobot-train --policy.type=hep (2 steps) -> rollout on the sim ur5e."""
+    import json
+    from pathlib import Path
+
+    from lerobot_hep.real.to_point_cloud import convert
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+    from tests.policy.test_policy import SMALL
+
+    from lerobot_hep.real.config_ur5e import UR5eConfig
+    from lerobot_hep.real.sim_backends import ground_truth_calibration
+    from lerobot_hep.real.ur5e import UR5e
+
+    robot = UR5e(UR5eConfig(backend="sim", calibration_dir=tmp_path, sim_image_height=48, sim_image_width=64))
+    with robot:
+        calib = ground_truth_calibration(robot.cameras)
+    n = SMALL["num_points"]
+    convert(recorded, tmp_path / "hep", calib, n, src_repo_id="local/ur5e_sim")
+    cfg = tmp_path / "hep_tiny.json"
+    cfg.write_text(json.dumps({"policy": {"type": "hep", "push_to_hub": False,
+                                          **{k: list(v) if isinstance(v, tuple) else v for k, v in SMALL.items()}}}))
+    env = {"OMP_NUM_THREADS": "2", "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "PATH": "/usr/bin:/bin"}
+    train = subprocess.run([str(Path(sys.executable).with_name("lerobot-train")), f"--config_path={cfg}",
+                            "--dataset.repo_id=local/ur5e_hep", f"--dataset.root={tmp_path / 'hep'}",
+                            f"--output_dir={tmp_path / 'run'}", "--steps=2", "--wandb.enable=false",
+                            "--num_workers=0", "--batch_size=2", "--save_freq=2"],
+                           capture_output=True, text=True, env=env, timeout=300)
+    assert train.returncode == 0, train.stderr[-3000:]
+    ckpt = tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"
+    roll = subprocess.run([sys.executable, "-m", "lerobot_hep.real.rollout", "--strategy.type=base",
+                           f"--policy.path={ckpt}", "--robot.type=ur5e", "--robot.backend=sim",
+                           f"--robot.calibration_dir={tmp_path / 'cal'}", "--robot.sim_image_height=48",
+                           "--robot.sim_image_width=64", f"--robot.point_cloud_points={n}", "--task=sweep",
+                           "--duration=1.5", "--fps=10", "--device=cpu"],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert roll.returncode == 0, roll.stderr[-3000:]
+    line = next(x for x in roll.stderr.splitlines()[::-1] if "hep rollout summary" in x)
+    summary = json.loads(line.split("hep rollout summary: ")[1])
+    assert summary["clouds_forwarded"] >= 5 and summary["actions_sent"] >= 5  # policy drove the robot at ~10 Hz

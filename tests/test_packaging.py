@@ -1,0 +1,37 @@
+"""The package is a LeRobot plugin that stays light to import (every LeRobot CLI imports it)."""
+
+import json
+import subprocess
+import sys
+
+HEAVY = ("escnn", "mujoco", "pyrealsense2", "rtde_control", "rtde_receive", "pyspacemouse", "rerun")
+
+
+def run_python(code: str) -> str:
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc.stdout
+
+
+def test_lerobot_discovers_the_plugin_without_heavy_imports():
+    out = run_python(
+        "import json, sys\n"
+        "from lerobot.utils.import_utils import register_third_party_plugins\n"
+        "register_third_party_plugins()\n"
+        "from lerobot.configs import PreTrainedConfig\n"
+        "from lerobot.envs.configs import EnvConfig\n"
+        "from lerobot.processor import ProcessorStepRegistry\n"
+        f"heavy = [m for m in {HEAVY!r} if m in sys.modules]\n"
+        "print(json.dumps({'heavy': heavy, 'policy': 'hep' in PreTrainedConfig.get_known_choices(),\n"
+        "  'env': 'hep_sim' in EnvConfig.get_known_choices(),\n"
+        "  'step': 'hep_point_cloud_processor' in ProcessorStepRegistry.list()}))\n"
+    )
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result == {"heavy": [], "policy": True, "env": True, "step": True}
+
+
+def test_lerobot_train_help_lists_hep():
+    proc = subprocess.run([sys.executable, "-m", "lerobot.scripts.lerobot_train", "--help"], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "hep" in proc.stdout
