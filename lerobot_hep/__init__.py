@@ -1,12 +1,14 @@
 """lerobot-hep: the Hierarchical Equivariant Policy (ICML 2025) as a LeRobot plugin.
 
 Importing this package registers, without importing anything heavy (no escnn, mujoco or device SDKs):
-the ``hep`` policy config (``--policy.type=hep``) and the ``hep_sim`` env config (``--env.type=hep_sim``).
+the ``hep`` policy config (``--policy.type=hep``), the ``hep_sim`` env config (``--env.type=hep_sim``), the
+``ur5e`` robot (``--robot.type=ur5e``) and the ``spacemouse`` teleoperator (``--teleop.type=spacemouse``).
 LeRobot's CLIs import it through the ``lerobot_policy_hep`` shim.
 """
 
 from .policy.configuration_hep import HEPConfig
+from .real import SpaceMouseConfig, UR5eConfig
 from .sim.config import HEPSimEnvConfig
 
-__all__ = ["HEPConfig", "HEPSimEnvConfig"]
+__all__ = ["HEPConfig", "HEPSimEnvConfig", "SpaceMouseConfig", "UR5eConfig"]
 __version__ = "0.1.0"

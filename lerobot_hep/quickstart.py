@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> None:
     log = out / "train.log"
     if not done.exists() or json.loads(done.read_text())["step"] < args.steps:
         common = [f"--steps={args.steps}", f"--save_freq={max(args.steps // 5, 1)}", "--log_freq=50",
-                  "--wandb.enable=false", "--eval_freq=0"]
+                  "--wandb.enable=false"]
         if done.exists():
             cmd = [_bin("lerobot-train"), f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
                    "--resume=true", *common]

@@ -39,7 +39,6 @@ class HEPConfig(PreTrainedConfig):
     horizon: int = 18  # actions per denoised chunk
     n_action_steps: int | None = None  # actions executed per chunk; None: 18 open-loop, 9 closed-loop (paper)
     action_layout: str = "pose10"  # "pose10" [xyz, rot6d, gripper] or "xyz_gripper" for fixed-orientation robots
-    open_loop_max_segment: int = 64  # longest keyframe segment (steps) an open-loop training sample may cover
 
     # --- Point cloud and workspace (robot-base frame, metres) ------------------------------------------------------
     num_points: int = 4096  # points sampled from the cropped cloud per observation
@@ -162,15 +161,15 @@ class HEPConfig(PreTrainedConfig):
         )
 
     # --- LeRobot contract --------------------------------------------------------------------------------------------
+    # Training samples are single frames: the state history, action chunks and keyframe segments are gathered
+    # from the episode table in HEPPolicy.forward (KeyframeTable), not fetched frame by frame by the dataset.
     @property
-    def observation_delta_indices(self) -> list[int]:
-        return list(range(1 - self.n_state_history, 1))
+    def observation_delta_indices(self) -> None:
+        return None
 
     @property
-    def action_delta_indices(self) -> list[int]:
-        # Open loop needs the whole segment up to the next keyframe, resampled to `horizon` in the model.
-        steps = self.open_loop_max_segment if self.control_mode == "open_loop" else self.horizon
-        return list(range(steps))
+    def action_delta_indices(self) -> None:
+        return None
 
     @property
     def reward_delta_indices(self) -> None:

@@ -95,12 +95,14 @@ def resample_segments(chunk: Tensor, last: Tensor, horizon: int) -> Tensor:
 
 
 class KeyframeTable:
-    """Per-frame keyframe lookup for a whole dataset (global frame index order).
+    """The low-dimensional side of a whole dataset: states, actions and keyframes, in global frame-index order.
 
-    Built from the dataset's ``observation.state`` (positions) and ``action`` (gripper command, keypose
-    translation) columns. Discovery runs once per dataset and rule; the result is cached as
-    ``<root>/hep_keyframes/<digest>.json`` (the digest covers the rule and the data), so delete that folder, or
-    change the rule, to rediscover.
+    HEP's training targets span many frames (a state history, an action chunk or a whole keyframe segment, the
+    next keyframe's translation). Gathering them here from in-memory arrays costs microseconds, while LeRobot's
+    ``delta_timestamps`` would fetch every extra frame from the dataset (milliseconds each, point clouds included).
+
+    Keyframes are discovered once per dataset and rule and cached as ``<root>/hep_keyframes/<digest>.json`` (the
+    digest covers the rule and the data): delete that folder, or change the rule, to rediscover.
     """
 
     def __init__(self, states: Tensor, actions: Tensor, episode_index: Tensor, rule: KeyframeRule, cache_dir=None):
@@ -125,10 +127,13 @@ class KeyframeTable:
                 except OSError as err:  # a read-only dataset still trains; it just rediscovers next time
                     logging.warning("could not cache keyframes in %s: %s", cache, err)
         self.keyframes: list[list[int]] = keyframes
+        self.states, self.actions = states.float(), actions.float()
+        counts = torch.tensor(lengths)
+        self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)
+        self.episode_end = self.episode_start + torch.repeat_interleave(counts, counts) - 1
         self.next_keyframe = torch.cat(
             [torch.from_numpy(next_keyframe_per_step(kf, n)) + s for kf, s, n in zip(keyframes, starts, lengths, strict=True)]
         )
-        self.keypose = actions[self.next_keyframe, :3].float()
 
     @classmethod
     def from_dataset_root(cls, root, rule: KeyframeRule = KeyframeRule()) -> KeyframeTable:
@@ -140,13 +145,35 @@ class KeyframeTable:
         if not files:
             raise FileNotFoundError(f"no LeRobot data files under {root / 'data'}")
         table = pq.read_table([str(f) for f in files], columns=["index", "episode_index", "observation.state", "action"])
-        order = torch.argsort(torch.as_tensor(table.column("index").to_numpy()))
-        if not torch.equal(torch.as_tensor(table.column("index").to_numpy())[order], torch.arange(len(order))):
+        index = torch.as_tensor(table.column("index").to_numpy())
+        order = torch.argsort(index)
+        if not torch.equal(index[order], torch.arange(len(order))):
             raise ValueError(f"{root}: frame indices are not contiguous from 0")
         column = lambda name: torch.as_tensor(np.stack(table.column(name).to_numpy(zero_copy_only=False)))[order]  # noqa: E731
         return cls(column("observation.state"), column("action"), column("episode_index"), rule, root / "hep_keyframes")
 
-    def lookup(self, index: Tensor) -> tuple[Tensor, Tensor]:
-        """For global frame indices ``(B,)``: keypose translations ``(B, 3)`` and steps to that keyframe ``(B,)``."""
+    def _frames(self, index: Tensor, offsets: Tensor) -> Tensor:
+        """``(B, L)`` frame indices ``index + offsets``, clamped to each frame's episode (edge padding)."""
+        return (index.unsqueeze(-1) + offsets).clamp(self.episode_start[index].unsqueeze(-1),
+                                                     self.episode_end[index].unsqueeze(-1))
+
+    def state_history(self, index: Tensor, steps: int) -> Tensor:
+        """``(B, steps, D)`` states ``t - steps + 1 .. t`` (the first state repeated before the episode start)."""
         index = index.long().cpu()
-        return self.keypose[index], self.next_keyframe[index] - index
+        return self.states[self._frames(index, torch.arange(1 - steps, 1))]
+
+    def keypose(self, index: Tensor) -> Tensor:
+        """``(B, 3)`` translation of the next keyframe's action."""
+        return self.actions[self.next_keyframe[index.long().cpu()], :3]
+
+    def closed_loop_actions(self, index: Tensor, horizon: int) -> Tensor:
+        """``(B, horizon, D)`` actions ``t .. t + horizon - 1`` (the last action repeated after the episode end)."""
+        index = index.long().cpu()
+        return self.actions[self._frames(index, torch.arange(horizon))]
+
+    def open_loop_actions(self, index: Tensor, horizon: int) -> Tensor:
+        """``(B, horizon, D)``: the actions from ``t`` to the next keyframe, resampled to ``horizon`` steps."""
+        index = index.long().cpu()
+        last = self.next_keyframe[index] - index
+        chunk = self.actions[self._frames(index, torch.arange(int(last.max()) + 1))]
+        return resample_segments(chunk, last, horizon)

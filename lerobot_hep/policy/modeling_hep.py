@@ -8,7 +8,6 @@ Every stage is T(3) x SO(2) equivariant (rotations about the workspace's vertica
 
 from __future__ import annotations
 
-import logging
 from collections import deque
 from pathlib import Path
 
@@ -18,6 +17,7 @@ from diffusers.schedulers.scheduling_ddim import DDIMScheduler
 from diffusers.schedulers.scheduling_ddpm import DDPMScheduler
 from torch import Tensor, nn
 
+from lerobot.datasets.io_utils import load_stats
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_STATE
@@ -25,7 +25,8 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from .configuration_hep import POINT_CLOUD_KEY, HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
 from .frame_transfer import frame_transfer, inverse_frame_transfer
-from .keyframes import KeyframeTable, resample_segments
+from .keyframes import KeyframeTable
+from .processor_hep import equivariant_normalization_stats
 from .stacked_voxel import StackedVoxelEncoder
 from .unet3d import EquivariantGridEncoder, EquivariantUNet3D
 from .voxelize import voxel_center, voxel_index, voxelize
@@ -41,14 +42,16 @@ class HEPPolicy(PreTrainedPolicy):
         """
         Args:
             config: the policy configuration.
-            dataset_stats: unused here (normalization lives in the processor); accepted for LeRobot's factory.
-            dataset_meta: the training dataset's metadata; its ``root`` is where keyframes are discovered.
+            dataset_stats: the training dataset's stats; training targets taken from the episode table are
+                normalized with them exactly as the preprocessor normalizes the batch.
+            dataset_meta: the training dataset's metadata; its ``root`` is where the episode table is read.
         """
         super().__init__(config)
         config.validate_features()
         self.config = config
         self.model = HEPModel(config)
         self._dataset_root: Path | None = Path(dataset_meta.root) if getattr(dataset_meta, "root", None) else None
+        self._target_stats = equivariant_normalization_stats(dataset_stats, config)
         self._keyframes: KeyframeTable | None = None
         self.reset()
 
@@ -63,34 +66,30 @@ class HEPPolicy(PreTrainedPolicy):
             ACTION: deque(maxlen=self.config.n_action_steps),
         }
 
-    def use_keyframes_from(self, root_or_table: str | Path | KeyframeTable) -> None:
-        """Use this dataset (a LeRobot dataset root, or a ready table) for training targets."""
-        if isinstance(root_or_table, KeyframeTable):
-            self._keyframes = root_or_table
-        else:
-            self._dataset_root, self._keyframes = Path(root_or_table), None
+    def use_keyframes_from(self, root: str | Path) -> None:
+        """Train on the dataset at ``root`` (a LeRobot dataset root); lerobot-train sets this via ``dataset_meta``."""
+        self._dataset_root, self._keyframes = Path(root), None
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        """Training loss ``L_high + L_low`` on a LeRobotDataset batch (needs its ``index`` column)."""
+        """Training loss ``L_high + L_low`` on a LeRobotDataset batch.
+
+        The batch provides the current point cloud and the frames' global ``index``; the state history, the action
+        targets (next ``horizon`` actions, or the segment to the next keyframe in open loop) and the keypose come
+        from the episode table (:class:`KeyframeTable`), normalized like the preprocessor normalizes the batch.
+        """
         if "index" not in batch:
             raise ValueError("HEP's training targets need the dataset's 'index' column in the batch")
-        keypose, steps_to_keyframe = self._keyframe_table().lookup(batch["index"])
-        keypose, steps_to_keyframe = keypose.to(batch[ACTION].device), steps_to_keyframe.to(batch[ACTION].device)
-        actions = batch[ACTION] if batch[ACTION].dim() == 3 else batch[ACTION].unsqueeze(1)
-        if self.config.control_mode == "open_loop":
-            last = steps_to_keyframe.clamp(max=actions.shape[1] - 1)
-            if bool((steps_to_keyframe >= actions.shape[1]).any()):
-                logging.warning(
-                    "a keyframe segment is longer than open_loop_max_segment=%d steps; it is truncated",
-                    self.config.open_loop_max_segment,
-                )
-            target = resample_segments(actions, last, self.config.horizon)
+        table, c = self._keyframe_table(), self.config
+        index, device = batch["index"], batch[POINT_CLOUD_KEY].device
+        if c.control_mode == "open_loop":
+            actions = table.open_loop_actions(index, c.horizon)
         else:
-            target = actions[:, : self.config.horizon]
-        loss_high, loss_low, keypose_error = self.model.compute_loss(
-            batch[POINT_CLOUD_KEY], _state_history(batch[OBS_STATE]), target, keypose
-        )
-        loss = self.config.high_level_loss_weight * loss_high + loss_low
+            actions = table.closed_loop_actions(index, c.horizon)
+        states = self._normalize(table.state_history(index, c.n_state_history), OBS_STATE).to(device)
+        actions = self._normalize(actions, ACTION).to(device)
+        keypose = table.keypose(index).to(device)  # xyz is not rescaled by the normalizer (metric frames)
+        loss_high, loss_low, keypose_error = self.model.compute_loss(batch[POINT_CLOUD_KEY], states, actions, keypose)
+        loss = c.high_level_loss_weight * loss_high + loss_low
         return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), "keypose_error_m": keypose_error}
 
     @torch.no_grad()
@@ -138,11 +137,17 @@ class HEPPolicy(PreTrainedPolicy):
         if self._keyframes is None:
             if self._dataset_root is None:
                 raise ValueError(
-                    "HEP discovers keyframes from its training dataset: build the policy with dataset_meta= "
-                    "(lerobot-train does) or call policy.use_keyframes_from(dataset_root)"
+                    "HEP builds its training targets from the training dataset: build the policy with "
+                    "dataset_meta= (lerobot-train does) or call policy.use_keyframes_from(dataset_root)"
                 )
             self._keyframes = KeyframeTable.from_dataset_root(self._dataset_root, self.config.keyframe_rule)
+            if self._target_stats is None:
+                self._target_stats = equivariant_normalization_stats(load_stats(self._dataset_root), self.config)
         return self._keyframes
+
+    def _normalize(self, poses: Tensor, key: str) -> Tensor:
+        stats = self._target_stats[key]
+        return (poses - stats["mean"]) / stats["std"]
 
 
 def _state_history(state: Tensor) -> Tensor:

@@ -37,8 +37,7 @@ from .configuration_hep import POINT_CLOUD_KEY, HEPConfig
 class HEPPointCloudProcessorStep(ObservationProcessorStep):
     """Turn whatever cloud arrives into the ``(B, num_points, 6)`` tensor the model expects.
 
-    Accepts ``(N, 6)`` (one observation from a robot or env), ``(B, N, 6)`` or ``(B, T, N, 6)`` (a training batch
-    with observation history; the last step is kept). Points outside the workspace are dropped and the rest
+    Accepts ``(N, 6)`` (one observation from a robot or env) or ``(B, N, 6)`` (a batch). Points outside the workspace are dropped and the rest
     resampled (without replacement when possible) to ``num_points``. Raises ``ValueError`` naming the problem for
     a missing key, a wrong shape, NaN/inf values, or a cloud with no point inside the workspace.
     Cropping and resampling commute with rotations about the workspace axis and with translations
@@ -54,9 +53,7 @@ class HEPPointCloudProcessorStep(ObservationProcessorStep):
         if self.key not in observation:
             raise ValueError(f"observation has no point cloud '{self.key}' (keys: {sorted(observation)})")
         cloud = torch.as_tensor(observation[self.key])
-        if cloud.dim() == 4:
-            cloud = cloud[:, -1]
-        elif cloud.dim() == 2:
+        if cloud.dim() == 2:
             cloud = cloud.unsqueeze(0)
         if cloud.dim() != 3 or cloud.shape[-1] != 6:
             raise ValueError(f"'{self.key}' must have shape (N, 6) or (B, N, 6) [xyz, rgb], got {tuple(cloud.shape)}")

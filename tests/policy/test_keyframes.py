@@ -66,21 +66,31 @@ def test_resample_segments_keeps_ends_and_is_linear():
     assert torch.allclose(resample_segments(chunk, torch.tensor([0, 0]), 3)[..., 0], torch.zeros(2, 3))
 
 
-def test_table_lookup_and_cache(tmp_path):
+def test_table_targets_and_cache(tmp_path):
     pos, gripper = constructed_trajectory()
     n = len(pos)
     states = torch.zeros(2 * n, 10)
     states[:n, :3] = torch.from_numpy(pos)
     states[n:, :3] = torch.from_numpy(pos) + 1.0
     actions = states.clone()
+    actions[:, :3] += 0.5  # actions differ from states, to see which one each target uses
     actions[:n, -1] = torch.from_numpy(gripper)
     actions[n:, -1] = torch.from_numpy(gripper)
     episode_index = torch.cat([torch.zeros(n), torch.ones(n)]).long()
     table = KeyframeTable(states, actions, episode_index, KeyframeRule(), cache_dir=tmp_path)
     assert table.keyframes == [[11, 20, n - 1]] * 2
-    keypose, steps = table.lookup(torch.tensor([0, 11, n + 12]))
-    assert steps.tolist() == [11, 9, 8]
-    assert torch.allclose(keypose[2], actions[n + 20, :3])
+    index = torch.tensor([0, 11, n + 12, 2 * n - 1])
+    assert torch.equal(table.keypose(index), actions[[11, 20, n + 20, 2 * n - 1], :3])
+    # state history: edge-padded at each episode's start, never crossing into the previous episode
+    hist = table.state_history(torch.tensor([0, n + 1]), 3)
+    assert torch.equal(hist[0], states[[0, 0, 0]]) and torch.equal(hist[1], states[[n, n, n + 1]])
+    # closed loop: the next actions, edge-padded at the episode end
+    chunk = table.closed_loop_actions(torch.tensor([n - 2]), 4)
+    assert torch.equal(chunk[0], actions[[n - 2, n - 1, n - 1, n - 1]])
+    # open loop: the segment to the next keyframe (11 -> 20), resampled with both ends kept
+    seg = table.open_loop_actions(torch.tensor([11]), 5)
+    assert torch.equal(seg[0, 0], actions[11]) and torch.allclose(seg[0, -1], actions[20])
+    assert torch.allclose(seg[0, 2], (actions[15] + actions[16]) / 2)
     cached = list(tmp_path.glob("*.json"))
     assert len(cached) == 1
     # A second table reads the cache (corrupt it to prove it is used).

@@ -43,10 +43,10 @@ def test_single_unbatched_cloud_is_cropped_and_resampled():
     assert bool((cloud[0][:, None, :] == inside[None]).all(-1).any(-1).all())
 
 
-def test_history_batch_keeps_last_step_and_passes_clean_clouds_unchanged():
-    batch = torch.stack([cloud_inside(64, 1), cloud_inside(64, 2)]).unsqueeze(0).repeat(3, 1, 1, 1)
+def test_clean_batches_pass_unchanged():
+    batch = torch.stack([cloud_inside(64, 1), cloud_inside(64, 2)])
     out = step().observation({"observation.point_cloud": batch})["observation.point_cloud"]
-    assert torch.equal(out, batch[:, -1])
+    assert torch.equal(out, batch)
 
 
 @pytest.mark.parametrize(
