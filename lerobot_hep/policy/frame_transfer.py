@@ -11,20 +11,21 @@ from __future__ import annotations
 from torch import Tensor
 
 
+def _translate(x: Tensor, offset: Tensor) -> Tensor:
+    """Add ``offset`` ``(B, 3)`` to the xyz channels of ``x`` ``(B, ..., C>=3)``."""
+    out = x.clone()
+    out[..., :3] += offset.reshape((offset.shape[0],) + (1,) * (x.dim() - 2) + (3,))
+    return out
+
+
 def frame_transfer(x: Tensor, origin: Tensor) -> Tensor:
     """Move points or poses ``(B, ..., C>=3)`` into the frame whose origin is ``origin`` ``(B, 3)``.
 
     The first three channels are positions in metres; any further channels are left alone.
     """
-    shape = (origin.shape[0],) + (1,) * (x.dim() - 2) + (3,)
-    out = x.clone()
-    out[..., :3] = x[..., :3] - origin.reshape(shape)
-    return out
+    return _translate(x, -origin)
 
 
 def inverse_frame_transfer(x: Tensor, origin: Tensor) -> Tensor:
     """Exact inverse of :func:`frame_transfer`: ``inverse_frame_transfer(frame_transfer(x, t), t) == x``."""
-    shape = (origin.shape[0],) + (1,) * (x.dim() - 2) + (3,)
-    out = x.clone()
-    out[..., :3] = x[..., :3] + origin.reshape(shape)
-    return out
+    return _translate(x, origin)

@@ -13,17 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-@dataclass
-class ArmStatus:
-    """Controller state read each control period."""
-
-    connected: bool
-    protective_stop: bool = False
-    emergency_stop: bool = False
-
-
-class ArmBackend(abc.ABC):
-    """An RTDE-like arm: TCP pose in, servo targets out."""
+class Device(abc.ABC):
+    """What every device boundary has: an explicit connection."""
 
     @abc.abstractmethod
     def connect(self) -> None: ...
@@ -35,6 +26,19 @@ class ArmBackend(abc.ABC):
     @property
     @abc.abstractmethod
     def is_connected(self) -> bool: ...
+
+
+@dataclass
+class ArmStatus:
+    """Controller state read each control period."""
+
+    connected: bool
+    protective_stop: bool = False
+    emergency_stop: bool = False
+
+
+class ArmBackend(Device):
+    """An RTDE-like arm: TCP pose in, servo targets out."""
 
     @abc.abstractmethod
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -56,18 +60,8 @@ class ArmBackend(abc.ABC):
     def status(self) -> ArmStatus: ...
 
 
-class GripperBackend(abc.ABC):
+class GripperBackend(Device):
     """A parallel gripper with a normalized closing command (0 open .. 1 closed)."""
-
-    @abc.abstractmethod
-    def connect(self) -> None: ...
-
-    @abc.abstractmethod
-    def disconnect(self) -> None: ...
-
-    @property
-    @abc.abstractmethod
-    def is_connected(self) -> bool: ...
 
     @abc.abstractmethod
     def position(self) -> float:
@@ -88,17 +82,7 @@ class SpaceMouseState:
     t: float = 0.0
 
 
-class SpaceMouseBackend(abc.ABC):
-    @abc.abstractmethod
-    def connect(self) -> None: ...
-
-    @abc.abstractmethod
-    def disconnect(self) -> None: ...
-
-    @property
-    @abc.abstractmethod
-    def is_connected(self) -> bool: ...
-
+class SpaceMouseBackend(Device):
     @abc.abstractmethod
     def read(self) -> SpaceMouseState:
         """Latest state. Raises TeleopDisconnectedError when the device is gone."""
@@ -115,22 +99,12 @@ class CameraFrame:
     meta: dict = field(default_factory=dict)
 
 
-class RGBDCameraBackend(abc.ABC):
+class RGBDCameraBackend(Device):
     """Colour + depth aligned to colour, with the colour stream's pinhole intrinsics read from the device."""
 
     serial: str
     height: int
     width: int
-
-    @abc.abstractmethod
-    def connect(self) -> None: ...
-
-    @abc.abstractmethod
-    def disconnect(self) -> None: ...
-
-    @property
-    @abc.abstractmethod
-    def is_connected(self) -> bool: ...
 
     @abc.abstractmethod
     def read(self) -> CameraFrame:

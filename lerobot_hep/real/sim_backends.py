@@ -99,22 +99,34 @@ class SimWorld:
             self._scene.close()
 
 
-class SimArm(ArmBackend):
+class _SimConnection:
+    """The connection flag every stand-in keeps (subclasses extend ``connect`` with their set-up)."""
+
+    _connected = False
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+
+class SimArm(_SimConnection, ArmBackend):
     """The scene's UR5e behind the RTDE-like interface; ``fault_after`` steps an injected fault becomes active."""
 
     def __init__(self, world: SimWorld, fault: str = "", fault_after: int = -1):
         self.world = world
-        self._connected = False
         self.fault, self.fault_after = fault, fault_after
         self.stop_calls = 0
 
     def connect(self) -> None:
         self.world.scene  # noqa: B018  build the scene now (slow part), not in the control loop
         self.world.connection_lost = False
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
+        super().connect()
 
     @property
     def is_connected(self) -> bool:
@@ -164,20 +176,9 @@ class SimArm(ArmBackend):
         setattr(self.world, fault, True)
 
 
-class SimGripper(GripperBackend):
+class SimGripper(_SimConnection, GripperBackend):
     def __init__(self, world: SimWorld):
         self.world = world
-        self._connected = False
-
-    def connect(self) -> None:
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
 
     def position(self) -> float:
         self.world.sync()
@@ -187,7 +188,7 @@ class SimGripper(GripperBackend):
         self.world.command_gripper(closing)
 
 
-class SimRGBDCamera(RGBDCameraBackend):
+class SimRGBDCamera(_SimConnection, RGBDCameraBackend):
     """``UR5eScene.render_rgbd`` of camera ``name``; optional D455-like depth noise (pointcloud.add_depth_noise).
 
     ``freeze()`` makes every later read return the last frame with its old timestamp (a hung camera).
@@ -201,7 +202,6 @@ class SimRGBDCamera(RGBDCameraBackend):
         self.height, self.width = image_size or world.image_size
         self.depth_noise = depth_noise
         self._seed = seed
-        self._connected = False
         self._frozen = False
         self._last: CameraFrame | None = None
         self._generator = None
@@ -211,14 +211,7 @@ class SimRGBDCamera(RGBDCameraBackend):
 
         self.world.scene.model.camera(self.name)  # KeyError early for a wrong camera name
         self._generator = torch.Generator().manual_seed(self._seed)
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
+        super().connect()
 
     @property
     def intrinsics(self) -> np.ndarray:
@@ -244,7 +237,7 @@ class SimRGBDCamera(RGBDCameraBackend):
         return self._last
 
 
-class SimSpaceMouse(SpaceMouseBackend):
+class SimSpaceMouse(_SimConnection, SpaceMouseBackend):
     """Scripted twists (deterministic in the read index), with injectable faults.
 
     ``script="sweep"``: a slow horizontal circle with a small vertical bob and yaw wiggle; the gripper button is
@@ -261,17 +254,6 @@ class SimSpaceMouse(SpaceMouseBackend):
         self.disconnect_after, self.nan_after, self.nan_count = disconnect_after, nan_after, nan_count
         self.button_period, self.period = button_period, period
         self.reads = 0
-        self._connected = False
-
-    def connect(self) -> None:
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
 
     def axes_at(self, i: int) -> np.ndarray:
         if self.script == "still":
