@@ -139,12 +139,11 @@ def plot_training_curves(source, out_png: str | Path, title: str | None = None,
         ax.plot(xs, ys, marker="o" if len(pts) < 30 else None, ms=3, label=labels.get(key, key),
                 **styles.get(key, {}))
     if positive:
-        from matplotlib.ticker import FuncFormatter
+        from matplotlib.ticker import FuncFormatter, NullFormatter
 
         ax.set_yscale("log")
-        plain = FuncFormatter(lambda v, _: f"{v:g}")
-        ax.yaxis.set_major_formatter(plain)
-        ax.yaxis.set_minor_formatter(plain)
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())  # labelled minor ticks crowd a log axis
     ax.set_xlabel("training step")
     ax.set_ylabel("loss (window average)")
     ax.grid(True, which="both", alpha=0.3)
