@@ -28,9 +28,10 @@ from lerobot_hep.policy.voxelize import voxelize
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed(fn, repeats: int, device: str) -> float:
-    """Median seconds of ``fn()`` over ``repeats`` runs after one warm-up run."""
-    fn()
+def timed(fn, repeats: int, device: str, warmup: bool = True) -> float:
+    """Median seconds of ``fn()`` over ``repeats`` runs (after one warm-up run)."""
+    if warmup:
+        fn()
     times = []
     for _ in range(repeats):
         if device == "cuda":
@@ -142,11 +143,12 @@ def bench_diffusion(device: str, batch: int, repeats: int, chunk_steps: tuple[in
     out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
     policy.eval()
     single = {k: v[:1] for k, v in batch_data.items() if k.startswith("observation")}
-    for steps in chunk_steps:
-        policy.diffusion.num_inference_steps = steps
-        with torch.no_grad():
-            out[f"chunk_{steps}steps_ms"] = 1e3 * timed(
-                lambda: policy.diffusion.generate_actions(single), 1, device)
+    with torch.no_grad():
+        policy.predict_action_chunk(single)  # warm-up at the default 100 steps is skipped: one short call
+        for steps in chunk_steps:
+            policy.diffusion.num_inference_steps = steps
+            out[f"chunk_{steps}steps_ms"] = 1e3 * timed(lambda: policy.predict_action_chunk(single), 1, device,
+                                                         warmup=False)
     return out
 
 
@@ -162,15 +164,19 @@ def main() -> None:
     args = parser.parse_args()
     torch.manual_seed(0)
     print(f"device={args.device} torch threads={torch.get_num_threads()}")
-    results = {"hep_cpu": bench_hep("cpu", args.device, args.batch, args.repeats, train=True)}
-    if args.paper:
-        results["hep_paper"] = bench_hep("paper", args.device, args.batch, args.repeats, train=args.paper_train)
     steps = tuple(int(s) for s in args.diffusion_chunk_steps.split(","))
-    results["diffusion"] = bench_diffusion(args.device, args.batch, args.repeats, steps)
-    for name, figures in results.items():
-        print(f"\n[{name}]")
-        for key, value in figures.items():
-            print(f"  {key:28s} {value:12.2f}")
+    runs = {
+        "hep_cpu": lambda: bench_hep("cpu", args.device, args.batch, args.repeats, train=True),
+        **({"hep_paper": lambda: bench_hep("paper", args.device, args.batch, args.repeats, train=args.paper_train)}
+           if args.paper else {}),
+        "diffusion": lambda: bench_diffusion(args.device, args.batch, args.repeats, steps),
+    }
+    results = {}
+    for name, run in runs.items():  # print as soon as measured: the paper config takes minutes on a CPU
+        results[name] = run()
+        print(f"\n[{name}]", flush=True)
+        for key, value in results[name].items():
+            print(f"  {key:28s} {value:12.2f}", flush=True)
     base = results["diffusion"]
     print("\n[ratios: diffusion / hep_cpu (higher = HEP faster)]")
     hep = results["hep_cpu"]
