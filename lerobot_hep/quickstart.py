@@ -14,39 +14,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 
+from .commands import console_script, run_stage
+
 REPO = Path(__file__).resolve().parents[1]
 CPU_PRESET = REPO / "configs" / "hep_cpu.json"
-
-
-def _run(cmd: list[str], log: Path | None = None) -> None:
-    """Run a stage, streaming its output (progress bars included) to the console and, optionally, a log file."""
-    print(f"\n$ {' '.join(cmd)}", flush=True)
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True, bufsize=1) as p:
-        sink = log.open("a") if log else None
-        try:
-            for line in p.stdout:
-                sys.stdout.write(line)
-                if sink:
-                    sink.write(line)
-        finally:
-            if sink:
-                sink.close()
-    if p.returncode != 0:
-        raise SystemExit(f"stage failed with exit code {p.returncode}: {' '.join(cmd)}")
-
-
-def _bin(name: str) -> str:
-    """A console script of this environment (lerobot-train, lerobot-eval), found next to the interpreter."""
-    path = Path(sys.executable).with_name(name)
-    return str(path) if path.exists() else name
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -71,7 +47,7 @@ def main(argv: list[str] | None = None) -> None:
 
     # 1. Demonstrations (skipped when a finished dataset is there; an interrupted run restarts cleanly).
     if not (data / "meta" / "info.json").exists():
-        _run([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", args.task, "--episodes", str(args.episodes),
+        run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", args.task, "--episodes", str(args.episodes),
               "--root", str(data), "--workers", "2", "--video-cameras", ""])  # HEP reads no images
 
     # 2. Training with the CPU preset (resumes from the last checkpoint after an interruption).
@@ -79,17 +55,18 @@ def main(argv: list[str] | None = None) -> None:
     done = last / "training_state" / "training_step.json"
     log = out / "train.log"
     if not done.exists() or json.loads(done.read_text())["step"] < args.steps:
-        common = [f"--steps={args.steps}", f"--save_freq={max(args.steps // 5, 1)}", "--log_freq=50",
+        common = [f"--steps={args.steps}", f"--save_freq={max(args.steps // 5, 1)}",
+                  f"--log_freq={min(50, max(args.steps // 10, 1))}",
                   "--wandb.enable=false"]
         if done.exists():
-            cmd = [_bin("lerobot-train"), f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
+            cmd = [console_script("lerobot-train"), f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
                    "--resume=true", *common]
         else:
             if train_dir.exists():  # a run that died before its first checkpoint: nothing to resume
                 shutil.rmtree(train_dir)
-            cmd = [_bin("lerobot-train"), f"--config_path={CPU_PRESET}", f"--dataset.repo_id=local/{args.task}",
+            cmd = [console_script("lerobot-train"), f"--config_path={CPU_PRESET}", f"--dataset.repo_id=local/{args.task}",
                    f"--dataset.root={data}", f"--output_dir={train_dir}", f"--job_name=hep_{args.task}", *common]
-        _run(cmd, log)
+        run_stage(cmd, log)
     checkpoint = last / "pretrained_model"
 
     # 3. Evaluation through lerobot-eval in the same simulation.
@@ -97,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
     if not info_file.exists():
         if eval_dir.exists():
             shutil.rmtree(eval_dir)
-        _run([_bin("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=hep_sim", f"--env.task={args.task}",
+        run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=hep_sim", f"--env.task={args.task}",
               f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={args.eval_batch_size}",
               f"--seed={args.seed}", f"--output_dir={eval_dir}", "--policy.device=cpu"])
     overall = json.loads(info_file.read_text())["overall"]
@@ -106,7 +83,7 @@ def main(argv: list[str] | None = None) -> None:
     from lerobot_hep.viz.plots import plot_training_curves
 
     plot_training_curves(log, out / "training_curves.png")
-    _run([sys.executable, "-m", "lerobot_hep.viz.visualize", "--task", args.task, "--seed", str(args.seed),
+    run_stage([sys.executable, "-m", "lerobot_hep.viz.visualize", "--task", args.task, "--seed", str(args.seed),
           "--policy", str(checkpoint), "--save", str(out / "rollout.rrd")])
 
     n = overall["n_episodes"]

@@ -186,27 +186,22 @@ class HEPModel(nn.Module):
         self.register_buffer("workspace_min", torch.tensor(config.workspace_min, dtype=torch.float32), persistent=False)
         self.register_buffer("workspace_max", torch.tensor(config.workspace_max, dtype=torch.float32), persistent=False)
         ws_extent = self.workspace_max - self.workspace_min
-        self.high_encoder = StackedVoxelEncoder(
+        # The paper uses the same stacked-voxel architecture (separate weights) for both levels.
+        stacked_voxels = lambda extent, grid: StackedVoxelEncoder(  # noqa: E731
             group_order=n,
             out_fields=fields(config.voxel_feature_fields),
             hidden_fields=fields(config.pointnet_hidden_fields),
             extra_channels=3,
-            voxel_size=tuple((ws_extent / config.grid_size).tolist()),
+            voxel_size=tuple((extent / grid).tolist()),
             stacked=config.use_stacked_voxels,
         )
+        self.high_encoder = stacked_voxels(ws_extent, config.grid_size)
         self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=tuple(map(fields, config.unet_widths)))
         # Without Frame Transfer the low level sees the whole workspace around its centre instead of a local window.
         low_extent = torch.full((3,), config.local_window) if config.use_frame_transfer else ws_extent
         self.register_buffer("local_min", -low_extent / 2, persistent=False)
         self.register_buffer("local_max", low_extent / 2, persistent=False)
-        self.low_encoder = StackedVoxelEncoder(
-            group_order=n,
-            out_fields=fields(config.voxel_feature_fields),
-            hidden_fields=fields(config.pointnet_hidden_fields),
-            extra_channels=3,
-            voxel_size=tuple((low_extent / config.local_grid_size).tolist()),
-            stacked=config.use_stacked_voxels,
-        )
+        self.low_encoder = stacked_voxels(low_extent, config.local_grid_size)
         self.low_grid_encoder = EquivariantGridEncoder(
             self.low_encoder.out_type,
             widths=tuple(map(fields, config.local_encoder_widths)),

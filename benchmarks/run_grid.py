@@ -1,0 +1,164 @@
+"""Resumable benchmark grid: tasks x demo counts x methods x seeds, trained by lerobot-train, judged by lerobot-eval.
+
+    python benchmarks/run_grid.py --tasks reach_target,pick_lift --demos 10,50 \
+        --methods hep,hep_open_loop,hep_no_equi,hep_no_ft,hep_no_stacked_voxel,hep_no_equi_no_ft,diffusion \
+        --steps 1000 --eval-episodes 50 --seed 0 --out benchmarks/results
+    python benchmarks/run_grid.py --report-only --out benchmarks/results
+
+Each finished row is appended to ``<out>/grid.jsonl``; rows already there are skipped, so an interrupted grid is
+resumed by rerunning the same command (the interrupted row is redone from scratch). Demo datasets are cached under
+``<out>/data/<task>_<demos>`` (demo seeds from 0, front camera video stored for the diffusion baseline); evaluation
+uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same ``--steps``
+and batch size. ``wall_s`` is training + evaluation time (demo generation is cached and excluded).
+Afterwards ``<out>/grid.md`` (Wilson 95 % intervals) and ``<out>/success_vs_demos.png`` are written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from lerobot_hep.commands import console_script, run_stage
+
+REPO = Path(__file__).resolve().parents[1]
+CPU_PRESET = REPO / "configs" / "hep_cpu.json"
+EVAL_SEED0 = 100_000  # demos use seeds 0.. (plus retries of failed ones); far below this
+BATCH_SIZE = 16  # hep_cpu.json's batch size, used for every method
+
+# HEP variants: overrides on top of configs/hep_cpu.json.
+HEP_METHODS = {
+    "hep": [],
+    "hep_open_loop": ["--policy.control_mode=open_loop"],
+    "hep_closed_loop": ["--policy.control_mode=closed_loop"],
+    "hep_no_equi": ["--policy.use_equivariance=false"],
+    "hep_no_ft": ["--policy.use_frame_transfer=false"],
+    "hep_no_stacked_voxel": ["--policy.use_stacked_voxels=false"],
+    "hep_no_equi_no_ft": ["--policy.use_equivariance=false", "--policy.use_frame_transfer=false"],
+}
+# LeRobot's diffusion policy (observation.state + observation.images.front), smaller than its default for CPU:
+# UNet (64,128,256) instead of (512,1024,2048), ResNet18 from scratch with GroupNorm (no download, no crop),
+# horizon 16 / 8 action steps / 2 obs steps (the Diffusion Policy paper's setting), HEP's warm-up of 50 steps.
+DIFFUSION = ["--policy.type=diffusion", "--policy.down_dims=[64,128,256]", "--policy.pretrained_backbone_weights=null",
+             "--policy.crop_shape=null", "--policy.use_group_norm=true", "--policy.horizon=16",
+             "--policy.n_action_steps=8", "--policy.n_obs_steps=2", "--policy.drop_n_last_frames=7",
+             "--policy.scheduler_warmup_steps=50", "--policy.device=cpu", "--policy.push_to_hub=false",
+             f"--batch_size={BATCH_SIZE}", "--num_workers=1"]
+METHODS = [*HEP_METHODS, "diffusion"]
+
+
+def demos_dataset(out: Path, task: str, demos: int) -> Path:
+    """Generate (once) ``demos`` expert episodes of ``task``; a ``.done`` marker makes the cache crash-safe."""
+    data, marker = out / "data" / f"{task}_{demos}", out / "data" / f"{task}_{demos}.done"
+    if not marker.exists():
+        shutil.rmtree(data, ignore_errors=True)
+        data.parent.mkdir(parents=True, exist_ok=True)
+        run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", task, "--episodes", str(demos),
+             "--root", str(data), "--workers", "2", "--seed", "0", "--video-cameras", "front"],
+            out / "data" / f"{task}_{demos}.log")
+        marker.touch()
+    return data
+
+
+def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int, episodes: int) -> dict:
+    data = demos_dataset(out, task, demos)
+    row_dir = out / "runs" / f"{task}_{demos}_{method}_s{seed}"
+    shutil.rmtree(row_dir, ignore_errors=True)  # leftovers of an interrupted attempt
+    row_dir.mkdir(parents=True)
+    start = time.time()
+    base = DIFFUSION if method == "diffusion" else [f"--config_path={CPU_PRESET}", *HEP_METHODS[method]]
+    run_stage([console_script("lerobot-train"), *base, f"--dataset.repo_id=local/{task}_{demos}", f"--dataset.root={data}",
+         f"--output_dir={row_dir / 'train'}", f"--job_name={method}_{task}_{demos}", f"--steps={steps}",
+         f"--save_freq={steps}", f"--log_freq={max(1, min(50, steps // 10))}", f"--seed={seed}",
+         "--wandb.enable=false"], row_dir / "train.log")
+    run_stage([console_script("lerobot-eval"), f"--policy.path={row_dir / 'train' / 'checkpoints' / 'last' / 'pretrained_model'}",
+         "--env.type=hep_sim", f"--env.task={task}", f"--eval.n_episodes={episodes}",
+         f"--eval.batch_size={min(2, episodes)}", f"--seed={EVAL_SEED0 + 1000 * seed}",
+         f"--output_dir={row_dir / 'eval'}", "--policy.device=cpu"], row_dir / "eval.log")
+    overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]
+    from lerobot_hep.viz.plots import wilson_interval
+
+    n = int(overall["n_episodes"])
+    success = float(overall["pc_success"]) / 100
+    lo, hi = wilson_interval(success * n, n)
+    return {"task": task, "method": method, "demos": demos, "success": success, "seed": seed, "episodes": n,
+            "train_steps": steps, "wall_s": round(time.time() - start, 1), "ci_low": lo, "ci_high": hi}
+
+
+def load_rows(path: Path) -> list[dict]:
+    return [json.loads(s) for s in path.read_text().splitlines() if s.strip()] if path.exists() else []
+
+
+def report(out: Path, rows: list[dict]) -> None:
+    """``grid.md``: success [Wilson 95 % CI] per method x (task, demos), plus the mean over tasks per demo count."""
+    from lerobot_hep.viz.plots import aggregate_success, plot_success_vs_demos
+
+    if not rows:
+        print("no rows yet: nothing to report")
+        return
+    agg = aggregate_success(rows)
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    demos = sorted({int(r["demos"]) for r in rows})
+    cols = [(t, d) for t in tasks for d in demos]
+    lines = ["# Benchmark grid", "", "Success rate [Wilson 95 % CI]; pooled over seeds when several. "
+             f"Seeds: {sorted({r['seed'] for r in rows})}; episodes per row: "
+             f"{sorted({r['episodes'] for r in rows})}; train steps: {sorted({r['train_steps'] for r in rows})}.", "",
+             "| method | " + " | ".join(f"{t} @{d}" for t, d in cols) + " | " +
+             " | ".join(f"mean @{d}" for d in demos) + " |", "|---" * (1 + len(cols) + len(demos)) + "|"]
+    for m in methods:
+        cells = []
+        for t, d in cols:
+            a = agg.get((t, m, d))
+            cells.append(f"{a['success']:.2f} [{a['ci_low']:.2f}, {a['ci_high']:.2f}]" if a else "–")
+        for d in demos:  # mean only over complete columns, so methods stay comparable
+            vals = [agg[(t, m, d)]["success"] for t in tasks if (t, m, d) in agg]
+            cells.append(f"{sum(vals) / len(vals):.2f}" if len(vals) == len(tasks) else "–")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    wall = sum(float(r["wall_s"]) for r in rows)
+    lines += ["", f"{len(rows)} rows, total train+eval wall time {wall / 60:.1f} min. Rows: `grid.jsonl`."]
+    (out / "grid.md").write_text("\n".join(lines) + "\n")
+    plot_success_vs_demos(rows, out / "success_vs_demos.png", methods=methods)
+    print(f"wrote {out / 'grid.md'} and {out / 'success_vs_demos.png'}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tasks", default="reach_target")
+    p.add_argument("--demos", default="10,50", help="comma-separated demo counts")
+    p.add_argument("--methods", default=",".join(METHODS))
+    p.add_argument("--seeds", "--seed", dest="seeds", default="0", help="comma-separated training seeds")
+    p.add_argument("--steps", type=int, default=1000, help="training steps, equal for every method")
+    p.add_argument("--eval-episodes", type=int, default=50)
+    p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
+    p.add_argument("--report-only", action="store_true", help="only rewrite grid.md and the plot")
+    args = p.parse_args(argv)
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    grid = out / "grid.jsonl"
+    methods = args.methods.split(",")
+    if unknown := [m for m in methods if m not in METHODS]:
+        raise SystemExit(f"unknown methods {unknown}; known: {METHODS}")
+    if not args.report_only:
+        done = {(r["task"], r["method"], int(r["demos"]), int(r["seed"])) for r in load_rows(grid)}
+        todo = [(t, int(d), m, int(s)) for t in args.tasks.split(",") for d in args.demos.split(",")
+                for m in methods for s in args.seeds.split(",")]
+        start = time.time()
+        for i, (t, d, m, s) in enumerate(todo, 1):
+            tag = f"[{i}/{len(todo)}] {t} demos={d} {m} seed={s}"
+            if (t, m, d, s) in done:
+                print(f"{tag}: already in {grid.name}, skipped", flush=True)
+                continue
+            row = run_row(out, t, d, m, s, args.steps, args.eval_episodes)
+            with grid.open("a") as f:  # appended only once the row is complete
+                f.write(json.dumps(row) + "\n")
+            print(f"{tag}: success {row['success']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}] in "
+                  f"{row['wall_s']:.0f} s (grid elapsed {(time.time() - start) / 60:.1f} min)", flush=True)
+    report(out, load_rows(grid))
+
+
+if __name__ == "__main__":
+    main()
