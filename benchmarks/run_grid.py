@@ -57,8 +57,8 @@ def demos_dataset(out: Path, task: str, demos: int) -> Path:
         shutil.rmtree(data, ignore_errors=True)
         data.parent.mkdir(parents=True, exist_ok=True)
         run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", task, "--episodes", str(demos),
-             "--root", str(data), "--workers", "2", "--seed", "0", "--video-cameras", "front"],
-            out / "data" / f"{task}_{demos}.log")
+                   "--root", str(data), "--workers", "2", "--seed", "0", "--video-cameras", "front"],
+                  out / "data" / f"{task}_{demos}.log")
         marker.touch()
     return data
 
@@ -70,14 +70,15 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     row_dir.mkdir(parents=True)
     start = time.time()
     base = DIFFUSION if method == "diffusion" else [f"--config_path={CPU_PRESET}", *HEP_METHODS[method]]
-    run_stage([console_script("lerobot-train"), *base, f"--dataset.repo_id=local/{task}_{demos}", f"--dataset.root={data}",
-         f"--output_dir={row_dir / 'train'}", f"--job_name={method}_{task}_{demos}", f"--steps={steps}",
-         f"--save_freq={steps}", f"--log_freq={max(1, min(50, steps // 10))}", f"--seed={seed}",
-         "--wandb.enable=false"], row_dir / "train.log")
-    run_stage([console_script("lerobot-eval"), f"--policy.path={row_dir / 'train' / 'checkpoints' / 'last' / 'pretrained_model'}",
-         "--env.type=hep_sim", f"--env.task={task}", f"--eval.n_episodes={episodes}",
-         f"--eval.batch_size={min(2, episodes)}", f"--seed={EVAL_SEED0 + 1000 * seed}",
-         f"--output_dir={row_dir / 'eval'}", "--policy.device=cpu"], row_dir / "eval.log")
+    checkpoint = row_dir / "train" / "checkpoints" / "last" / "pretrained_model"
+    run_stage([console_script("lerobot-train"), *base, f"--dataset.repo_id=local/{task}_{demos}",
+               f"--dataset.root={data}", f"--output_dir={row_dir / 'train'}", f"--job_name={method}_{task}_{demos}",
+               f"--steps={steps}", f"--save_freq={steps}", f"--log_freq={max(1, min(50, steps // 10))}",
+               f"--seed={seed}", "--wandb.enable=false"], row_dir / "train.log")
+    run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=hep_sim",
+               f"--env.task={task}", f"--eval.n_episodes={episodes}", f"--eval.batch_size={min(2, episodes)}",
+               f"--seed={EVAL_SEED0 + 1000 * seed}", f"--output_dir={row_dir / 'eval'}", "--policy.device=cpu"],
+              row_dir / "eval.log")
     overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]
     from lerobot_hep.viz.plots import wilson_interval
 

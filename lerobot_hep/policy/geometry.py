@@ -34,18 +34,11 @@ class PoseLayout:
         dim: vector length.
         fields: the vector split into consecutive fields, each ``"vector"`` (2 entries, rotates with the scene
             about z) or ``"scalar"`` (1 entry, invariant); this is the order of the escnn field type.
-        has_rotation: whether entries 3:9 hold the rot6d block.
     """
 
     name: str
     dim: int
     fields: tuple[str, ...]
-    has_rotation: bool
-
-    @property
-    def translation(self) -> slice:
-        """Slice of the xyz entries (always the first three)."""
-        return slice(0, 3)
 
     @property
     def gripper_index(self) -> int:
@@ -77,8 +70,8 @@ class PoseLayout:
         return out
 
 
-POSE10 = PoseLayout("pose10", 10, ("vector", "scalar", "vector", "vector", "vector", "scalar"), True)
-XYZ_GRIPPER = PoseLayout("xyz_gripper", 4, ("vector", "scalar", "scalar"), False)
+POSE10 = PoseLayout("pose10", 10, ("vector", "scalar", "vector", "vector", "vector", "scalar"))
+XYZ_GRIPPER = PoseLayout("xyz_gripper", 4, ("vector", "scalar", "scalar"))
 POSE_LAYOUTS = {layout.name: layout for layout in (POSE10, XYZ_GRIPPER)}
 
 
