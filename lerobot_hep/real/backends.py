@@ -6,24 +6,11 @@ import math
 from dataclasses import dataclass
 
 from .config_ur5e import UR5eConfig
-from .devices import ArmBackend, GripperBackend, RGBDCameraBackend
+from .devices import ArmBackend, ConnectionFlag, GripperBackend, RGBDCameraBackend
 
 
-class NoGripper(GripperBackend):
+class NoGripper(ConnectionFlag, GripperBackend):
     """For arms without a gripper: position 0, commands ignored."""
-
-    def __init__(self):
-        self._c = False
-
-    def connect(self):
-        self._c = True
-
-    def disconnect(self):
-        self._c = False
-
-    @property
-    def is_connected(self):
-        return self._c
 
     def position(self):
         return 0.0

@@ -28,6 +28,23 @@ class Device(abc.ABC):
     def is_connected(self) -> bool: ...
 
 
+class ConnectionFlag:
+    """Mixin for devices whose connection is just a flag (sim stand-ins, no-op devices); subclasses extend
+    ``connect`` with their own set-up."""
+
+    _connected = False
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+
 @dataclass
 class ArmStatus:
     """Controller state read each control period."""

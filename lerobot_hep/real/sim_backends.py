@@ -17,6 +17,7 @@ from .devices import (
     ArmBackend,
     ArmStatus,
     CameraFrame,
+    ConnectionFlag,
     GripperBackend,
     RGBDCameraBackend,
     SpaceMouseBackend,
@@ -99,23 +100,7 @@ class SimWorld:
             self._scene.close()
 
 
-class _SimConnection:
-    """The connection flag every stand-in keeps (subclasses extend ``connect`` with their set-up)."""
-
-    _connected = False
-
-    def connect(self) -> None:
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
-
-
-class SimArm(_SimConnection, ArmBackend):
+class SimArm(ConnectionFlag, ArmBackend):
     """The scene's UR5e behind the RTDE-like interface; ``fault_after`` steps an injected fault becomes active."""
 
     def __init__(self, world: SimWorld, fault: str = "", fault_after: int = -1):
@@ -176,7 +161,7 @@ class SimArm(_SimConnection, ArmBackend):
         setattr(self.world, fault, True)
 
 
-class SimGripper(_SimConnection, GripperBackend):
+class SimGripper(ConnectionFlag, GripperBackend):
     def __init__(self, world: SimWorld):
         self.world = world
 
@@ -188,7 +173,7 @@ class SimGripper(_SimConnection, GripperBackend):
         self.world.command_gripper(closing)
 
 
-class SimRGBDCamera(_SimConnection, RGBDCameraBackend):
+class SimRGBDCamera(ConnectionFlag, RGBDCameraBackend):
     """``UR5eScene.render_rgbd`` of camera ``name``; optional D455-like depth noise (pointcloud.add_depth_noise).
 
     ``freeze()`` makes every later read return the last frame with its old timestamp (a hung camera).
@@ -237,7 +222,7 @@ class SimRGBDCamera(_SimConnection, RGBDCameraBackend):
         return self._last
 
 
-class SimSpaceMouse(_SimConnection, SpaceMouseBackend):
+class SimSpaceMouse(ConnectionFlag, SpaceMouseBackend):
     """Scripted twists (deterministic in the read index), with injectable faults.
 
     ``script="sweep"``: a slow horizontal circle with a small vertical bob and yaw wiggle; the gripper button is

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lerobot_hep.real.config_spacemouse import SpaceMouseConfig
-from lerobot_hep.real.devices import SpaceMouseBackend, SpaceMouseState
+from lerobot_hep.real.devices import ConnectionFlag, SpaceMouseBackend, SpaceMouseState
 from lerobot_hep.real.errors import InvalidTeleopInputError, TeleopDisconnectedError
 from lerobot_hep.real.pose import dict_to_pose10, from_pose10, to_pose10
 from lerobot_hep.real.spacemouse import SpaceMouse, apply_deadzone
@@ -15,20 +15,9 @@ DOWN = np.diag([1.0, -1.0, -1.0])
 START = to_pose10([0.5, 0.0, 0.3], DOWN, 0.0).tolist()
 
 
-class Scripted(SpaceMouseBackend):
+class Scripted(ConnectionFlag, SpaceMouseBackend):
     def __init__(self, readings):
         self.readings = list(readings)
-        self.c = False
-
-    def connect(self):
-        self.c = True
-
-    def disconnect(self):
-        self.c = False
-
-    @property
-    def is_connected(self):
-        return self.c
 
     def read(self):
         axes, buttons = self.readings.pop(0)
