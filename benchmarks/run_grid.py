@@ -40,10 +40,13 @@ HEP_METHODS = {
     "hep_no_equi_no_ft": ["--policy.use_equivariance=false", "--policy.use_frame_transfer=false"],
 }
 # LeRobot's diffusion policy (observation.state + observation.images.front), smaller than its default for CPU:
-# UNet (64,128,256) instead of (512,1024,2048), ResNet18 from scratch with GroupNorm (no download, no crop),
-# horizon 16 / 8 action steps / 2 obs steps (the Diffusion Policy paper's setting), HEP's warm-up of 50 steps.
+# UNet (64,128,256) instead of (512,1024,2048), ResNet18 from scratch with GroupNorm (no download) on the front
+# camera resized to 84x112 (no crop), horizon 16 / 8 action steps / 2 obs steps (the Diffusion Policy paper's
+# setting), and HEP's CPU-preset optimizer schedule and sampler: lr 5e-4, 50 warm-up steps, DDIM with 10 steps.
 DIFFUSION = ["--policy.type=diffusion", "--policy.down_dims=[64,128,256]", "--policy.pretrained_backbone_weights=null",
-             "--policy.crop_shape=null", "--policy.use_group_norm=true", "--policy.horizon=16",
+             "--policy.crop_shape=null", "--policy.resize_shape=[84,112]", "--policy.use_group_norm=true",
+             "--policy.optimizer_lr=5e-4", "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10",
+             "--policy.horizon=16",
              "--policy.n_action_steps=8", "--policy.n_obs_steps=2", "--policy.drop_n_last_frames=7",
              "--policy.scheduler_warmup_steps=50", "--policy.device=cpu", "--policy.push_to_hub=false",
              f"--batch_size={BATCH_SIZE}", "--num_workers=1"]

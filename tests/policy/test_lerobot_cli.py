@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import torch
+
 from .synthetic_data import make_dataset
 from .test_policy import N_POINTS, SMALL
 
@@ -40,3 +42,32 @@ def test_train_checkpoint_and_resume(tmp_path):
     train(f"--config_path={last / 'train_config.json'}", "--resume=true", "--steps=4", *common)
     steps = json.loads((out / "checkpoints" / "last" / "training_state" / "training_step.json").read_text())
     assert steps["step"] == 4
+
+
+def test_two_process_training_through_accelerate(tmp_path):
+    """LeRobot's multi-GPU path (`accelerate launch --multi_gpu lerobot-train`) with two CPU processes (gloo):
+    DDP wraps HEP, each rank draws its own shard, rank 0 writes a checkpoint that loads back."""
+    from lerobot_hep.policy.modeling_hep import HEPPolicy
+
+    root = tmp_path / "data"
+    make_dataset(root, episodes=3, num_points=N_POINTS)
+    policy = {k: list(v) if isinstance(v, tuple) else v for k, v in SMALL.items()}
+    config = tmp_path / "hep_tiny.json"
+    config.write_text(json.dumps({"policy": {"type": "hep", "push_to_hub": False, **policy}}))
+    out = tmp_path / "run"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    accelerate = Path(sys.executable).with_name("accelerate")
+    proc = subprocess.run(
+        [str(accelerate), "launch", "--multi_gpu", "--num_processes=2", "--num_machines=1", "--mixed_precision=no",
+         "--dynamo_backend=no", str(LEROBOT_TRAIN), f"--config_path={config}", "--dataset.repo_id=local/hep_synthetic",
+         f"--dataset.root={root}", f"--output_dir={out}", "--steps=3", "--save_freq=3", "--batch_size=2",
+         "--num_workers=0", "--log_freq=1", "--wandb.enable=false"],
+        capture_output=True, text=True, env=env, timeout=600)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log[-4000:]
+    assert "Effective batch size: 2 x 2 = 4" in log  # two ranks, not a silent single-process fallback
+    assert "loss_high" in log and "loss_low" in log
+    last = out / "checkpoints" / "last" / "pretrained_model"
+    assert json.loads((out / "checkpoints" / "last" / "training_state" / "training_step.json").read_text())["step"] == 3
+    loaded = HEPPolicy.from_pretrained(last)
+    assert all(torch.isfinite(p).all() for p in loaded.parameters())
