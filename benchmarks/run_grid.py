@@ -5,6 +5,10 @@
         --steps 1000 --eval-episodes 50 --seed 0 --out benchmarks/results
     python benchmarks/run_grid.py --report-only --out benchmarks/results
 
+Generalization rows: ``--object-yaw-range 0,90`` and/or ``--spawn-region X0,Y0,X1,Y1`` restrict where the demos'
+objects are placed; evaluation always uses the task's full range. Such rows carry ``train_range`` (``"full"``
+otherwise) and get their own columns; the one-shot case is ``--demos 1``.
+
 Each finished row is appended to ``<out>/grid.jsonl``; rows already there are skipped, so an interrupted grid is
 resumed by rerunning the same command (the interrupted row is redone from scratch). Demo datasets are cached under
 ``<out>/data/<task>_<demos>`` (demo seeds from 0, front camera video stored for the diffusion baseline); evaluation
@@ -53,22 +57,34 @@ DIFFUSION = ["--policy.type=diffusion", "--policy.down_dims=[64,128,256]", "--po
 METHODS = [*HEP_METHODS, "diffusion"]
 
 
-def demos_dataset(out: Path, task: str, demos: int) -> Path:
+def train_range(yaw_range: str | None, region: str | None) -> str:
+    """Row label of the demos' placement range: ``"full"``, ``"yaw0:90"``, ``"xy0.38:-0.12:0.5:0.12"`` or both."""
+    parts = [f"yaw{yaw_range.replace(',', ':')}" if yaw_range else "", f"xy{region.replace(',', ':')}" if region else ""]
+    return "+".join(p for p in parts if p) or "full"
+
+
+def demos_dataset(out: Path, task: str, demos: int, yaw_range: str | None = None, region: str | None = None) -> Path:
     """Generate (once) ``demos`` expert episodes of ``task``; a ``.done`` marker makes the cache crash-safe."""
-    data, marker = out / "data" / f"{task}_{demos}", out / "data" / f"{task}_{demos}.done"
+    setting = train_range(yaw_range, region)
+    name = f"{task}_{demos}" + ("" if setting == "full" else f"_{setting}")
+    data, marker = out / "data" / name, out / "data" / f"{name}.done"
     if not marker.exists():
         shutil.rmtree(data, ignore_errors=True)
         data.parent.mkdir(parents=True, exist_ok=True)
+        restrict = ([f"--object-yaw-range={yaw_range}"] if yaw_range else []) + \
+            ([f"--spawn-region={region}"] if region else [])
         run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", task, "--episodes", str(demos),
-                   "--root", str(data), "--workers", "2", "--seed", "0", "--video-cameras", "front"],
-                  out / "data" / f"{task}_{demos}.log")
+                   "--root", str(data), "--workers", "2", "--seed", "0", "--video-cameras", "front", *restrict],
+                  out / "data" / f"{name}.log")
         marker.touch()
     return data
 
 
-def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int, episodes: int) -> dict:
-    data = demos_dataset(out, task, demos)
-    row_dir = out / "runs" / f"{task}_{demos}_{method}_s{seed}"
+def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int, episodes: int,
+            yaw_range: str | None = None, region: str | None = None) -> dict:
+    data = demos_dataset(out, task, demos, yaw_range, region)
+    setting = train_range(yaw_range, region)
+    row_dir = out / "runs" / (f"{task}_{demos}_{method}_s{seed}" + ("" if setting == "full" else f"_{setting}"))
     shutil.rmtree(row_dir, ignore_errors=True)  # leftovers of an interrupted attempt
     row_dir.mkdir(parents=True)
     start = time.time()
@@ -89,7 +105,8 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     success = float(overall["pc_success"]) / 100
     lo, hi = wilson_interval(success * n, n)
     return {"task": task, "method": method, "demos": demos, "success": success, "seed": seed, "episodes": n,
-            "train_steps": steps, "wall_s": round(time.time() - start, 1), "ci_low": lo, "ci_high": hi}
+            "train_steps": steps, "wall_s": round(time.time() - start, 1), "ci_low": lo, "ci_high": hi,
+            "train_range": setting}
 
 
 def load_rows(path: Path) -> list[dict]:
@@ -103,6 +120,8 @@ def report(out: Path, rows: list[dict]) -> None:
     if not rows:
         print("no rows yet: nothing to report")
         return
+    restricted = [r for r in rows if r.get("train_range", "full") != "full"]
+    rows = [r for r in rows if r.get("train_range", "full") == "full"]
     agg = aggregate_success(rows)
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
@@ -122,10 +141,20 @@ def report(out: Path, rows: list[dict]) -> None:
             vals = [agg[(t, m, d)]["success"] for t in tasks if (t, m, d) in agg]
             cells.append(f"{sum(vals) / len(vals):.2f}" if len(vals) == len(tasks) else "–")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    wall = sum(float(r["wall_s"]) for r in rows)
-    lines += ["", f"{len(rows)} rows, total train+eval wall time {wall / 60:.1f} min. Rows: `grid.jsonl`."]
+    if restricted:
+        lines += ["", "## Generalization: demos from a restricted placement range, evaluation on the full range", "",
+                  "| task | train range | demos | method | success [95 % CI] | same demos count, full range |",
+                  "|---|---|---|---|---|---|"]
+        for r in sorted(restricted, key=lambda r: (r["task"], r["train_range"], int(r["demos"]), r["method"])):
+            ref = agg.get((r["task"], r["method"], int(r["demos"])))
+            lines.append(f"| {r['task']} | {r['train_range']} | {r['demos']} | {r['method']} | {r['success']:.2f} "
+                         f"[{r['ci_low']:.2f}, {r['ci_high']:.2f}] | {f'{ref['success']:.2f}' if ref else '–'} |")
+    wall = sum(float(r["wall_s"]) for r in rows + restricted)
+    lines += ["", f"{len(rows) + len(restricted)} rows, total train+eval wall time {wall / 60:.1f} min. "
+              "Rows: `grid.jsonl`."]
     (out / "grid.md").write_text("\n".join(lines) + "\n")
-    plot_success_vs_demos(rows, out / "success_vs_demos.png", methods=methods)
+    if rows:
+        plot_success_vs_demos(rows, out / "success_vs_demos.png", methods=methods)
     print(f"wrote {out / 'grid.md'} and {out / 'success_vs_demos.png'}")
 
 
@@ -137,6 +166,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", "--seed", dest="seeds", default="0", help="comma-separated training seeds")
     p.add_argument("--steps", type=int, default=1000, help="training steps, equal for every method")
     p.add_argument("--eval-episodes", type=int, default=50)
+    p.add_argument("--object-yaw-range", default=None, metavar="LO,HI",
+                   help="demos' object yaw in degrees (generalization rows; evaluation uses the full range)")
+    p.add_argument("--spawn-region", default=None, metavar="X0,Y0,X1,Y1",
+                   help="demos' object region in metres (generalization rows; evaluation uses the full range)")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     p.add_argument("--report-only", action="store_true", help="only rewrite grid.md and the plot")
     args = p.parse_args(argv)
@@ -147,16 +180,19 @@ def main(argv: list[str] | None = None) -> None:
     if unknown := [m for m in methods if m not in METHODS]:
         raise SystemExit(f"unknown methods {unknown}; known: {METHODS}")
     if not args.report_only:
-        done = {(r["task"], r["method"], int(r["demos"]), int(r["seed"])) for r in load_rows(grid)}
+        setting = train_range(args.object_yaw_range, args.spawn_region)
+        done = {(r["task"], r["method"], int(r["demos"]), int(r["seed"])) for r in load_rows(grid)
+                if r.get("train_range", "full") == setting}
         todo = [(t, int(d), m, int(s)) for t in args.tasks.split(",") for d in args.demos.split(",")
                 for m in methods for s in args.seeds.split(",")]
         start = time.time()
         for i, (t, d, m, s) in enumerate(todo, 1):
-            tag = f"[{i}/{len(todo)}] {t} demos={d} {m} seed={s}"
+            tag = f"[{i}/{len(todo)}] {t} demos={d} {m} seed={s}" + ("" if setting == "full" else f" {setting}")
             if (t, m, d, s) in done:
                 print(f"{tag}: already in {grid.name}, skipped", flush=True)
                 continue
-            row = run_row(out, t, d, m, s, args.steps, args.eval_episodes)
+            row = run_row(out, t, d, m, s, args.steps, args.eval_episodes, args.object_yaw_range,
+                          args.spawn_region)
             with grid.open("a") as f:  # appended only once the row is complete
                 f.write(json.dumps(row) + "\n")
             print(f"{tag}: success {row['success']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}] in "

@@ -41,6 +41,8 @@ class HEPSimEnvConfig(EnvConfig):
     render_mode: str = "rgb_array"
     visualization_height: int = 240
     visualization_width: int = 320
+    spawn_region: tuple[float, float, float, float] | None = None  # x_min, y_min, x_max, y_max (m); None: all
+    object_yaw_range: tuple[float, float] | None = None  # degrees, objects' yaw drawn in it; None: the full circle
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(10,))}
     )
@@ -51,6 +53,10 @@ class HEPSimEnvConfig(EnvConfig):
     def __post_init__(self):
         if self.task not in TASK_NAMES:
             raise ValueError(f"hep_sim: unknown task {self.task!r}; available: {list(TASK_NAMES)}")
+        for name, n in (("spawn_region", 4), ("object_yaw_range", 2)):
+            value = getattr(self, name)
+            if value is not None and len(value) != n:
+                raise ValueError(f"hep_sim: {name} takes {n} numbers, got {list(value)}")
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(10,))
         self.features["point_cloud"] = PolicyFeature(type=FeatureType.STATE, shape=(self.num_points, 6))
         for cam in self._pixel_cameras:
@@ -86,6 +92,10 @@ class HEPSimEnvConfig(EnvConfig):
             "visualization_height": self.visualization_height,
             "visualization_width": self.visualization_width,
         }
+        if self.spawn_region is not None:
+            kwargs["spawn_region"] = tuple(self.spawn_region)
+        if self.object_yaw_range is not None:
+            kwargs["object_yaw_range"] = tuple(self.object_yaw_range)
         if self.episode_length is not None:
             kwargs["episode_length"] = self.episode_length
             kwargs["max_episode_steps"] = self.episode_length  # gym.make's TimeLimit

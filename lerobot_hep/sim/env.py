@@ -50,6 +50,9 @@ class HEPSimEnv(gym.Env):
         sampling: ``"fps"`` or ``"random"`` point sampling.
         terminate_on_success: end the episode at the first success.
         render_mode: ``"rgb_array"``; ``render()`` returns the first pixel camera at ``visualization_*`` size.
+        spawn_region: ``(x_min, y_min, x_max, y_max)`` metres: objects are placed only there (default: the whole
+            spawn box). With ``object_yaw_range`` (degrees), the restricted training distributions of the
+            generalization experiments; see :meth:`lerobot_hep.sim.tasks.base.Task.restrict`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": C.CONTROL_HZ}
@@ -58,8 +61,10 @@ class HEPSimEnv(gym.Env):
                  observation_width: int = 160, cameras=C.CAMERAS, pixel_cameras=("front",),
                  episode_length: int | None = None, depth_noise: bool = False, sampling: str = "fps",
                  terminate_on_success: bool = True, render_mode: str | None = "rgb_array",
-                 visualization_height: int = 240, visualization_width: int = 320):
-        self._task = make_task(task)
+                 visualization_height: int = 240, visualization_width: int = 320,
+                 spawn_region: tuple[float, float, float, float] | None = None,
+                 object_yaw_range: tuple[float, float] | None = None):
+        self._task = make_task(task, spawn_region, object_yaw_range)
         self.task = task
         self.task_description = self._task.description
         self.num_points = int(num_points)

@@ -91,17 +91,26 @@ def _episodes(env_kwargs: dict, seeds, workers: int):
 def generate(task: str, episodes: int, root: str | Path, workers: int = 2, num_points: int = 1024,
              seed: int = 0, image_size: tuple[int, int] = (120, 160), cameras: str = "front,left,right",
              video_cameras: str = "front", depth_noise: bool = False, repo_id: str | None = None,
-             overwrite: bool = False, max_attempts: int | None = None, progress: bool = True) -> Path:
-    """Generate ``episodes`` successful demos into ``root``; returns the dataset root. See the module doc."""
+             overwrite: bool = False, max_attempts: int | None = None, progress: bool = True,
+             spawn_region: tuple[float, float, float, float] | None = None,
+             object_yaw_range: tuple[float, float] | None = None) -> Path:
+    """Generate ``episodes`` successful demos into ``root``; returns the dataset root. See the module doc.
+
+    ``spawn_region`` / ``object_yaw_range`` (degrees) restrict where objects are placed (``HEPSimEnv``), for
+    training on part of the task's range; they are recorded in ``meta/hep_generation.json``."""
     if task not in TASK_NAMES:
         raise ValueError(f"unknown task {task!r}; available: {list(TASK_NAMES)}")
+    from lerobot_hep.sim.tasks import make_task
+
+    make_task(task, spawn_region, object_yaw_range)  # a bad restriction fails here, not inside a worker
     root = Path(root).expanduser().resolve()
     partial = root.with_name(root.name + ".partial")
     lock = root.with_name(root.name + ".lock")
     _acquire(lock)
     try:
         return _generate(task, episodes, root, partial, workers, num_points, seed, image_size, cameras,
-                         video_cameras, depth_noise, repo_id, overwrite, max_attempts, progress)
+                         video_cameras, depth_noise, repo_id, overwrite, max_attempts, progress, spawn_region,
+                         object_yaw_range)
     finally:
         lock.unlink(missing_ok=True)
 
@@ -121,7 +130,7 @@ def _acquire(lock: Path) -> None:
 
 
 def _generate(task, episodes, root, partial, workers, num_points, seed, image_size, cameras, video_cameras,
-              depth_noise, repo_id, overwrite, max_attempts, progress) -> Path:
+              depth_noise, repo_id, overwrite, max_attempts, progress, spawn_region, object_yaw_range) -> Path:
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm import tqdm
@@ -140,7 +149,8 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
     vcams = [c.strip() for c in video_cameras.split(",") if c.strip()]
     env_kwargs = dict(task=task, num_points=num_points, observation_height=image_size[0],
                       observation_width=image_size[1], cameras=cams, pixel_cameras=vcams,
-                      depth_noise=depth_noise, terminate_on_success=False)
+                      depth_noise=depth_noise, terminate_on_success=False, spawn_region=spawn_region,
+                      object_yaw_range=object_yaw_range)
     ds = LeRobotDataset.create(repo_id=repo_id or f"local/hep_sim_{task}", fps=10,
                                features=dataset_features(num_points, image_size, vcams), root=partial,
                                robot_type="ur5e", use_videos=True)
@@ -188,6 +198,8 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
     meta = {"task": task, "description": description, "episodes": kept, "attempts": attempts,
             "seed": seed, "num_points": num_points, "image_size": list(image_size), "cameras": cams,
             "video_cameras": vcams, "depth_noise": depth_noise, "workers": workers,
+            "spawn_region": None if spawn_region is None else list(spawn_region),
+            "object_yaw_range": None if object_yaw_range is None else list(object_yaw_range),
             "seconds": round(time.time() - t0, 1)}
     (partial / "meta" / "hep_generation.json").write_text(json.dumps(meta, indent=1))
     images = partial / "images"  # the writer's temporary frames (empty once videos are encoded)
@@ -195,6 +207,16 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
         shutil.rmtree(images)
     partial.rename(root)
     return root
+
+
+def _floats(n: int):
+    """argparse type: ``n`` comma-separated numbers."""
+    def parse(text: str) -> tuple[float, ...]:
+        values = tuple(float(v) for v in text.split(","))
+        if len(values) != n:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
+        return values
+    return parse
 
 
 def main(argv=None) -> None:
@@ -213,11 +235,16 @@ def main(argv=None) -> None:
     p.add_argument("--repo-id", default=None)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--max-attempts", type=int, default=None)
+    p.add_argument("--spawn-region", type=_floats(4), default=None, metavar="X0,Y0,X1,Y1",
+                   help="place objects only in this box (metres, robot-base frame); default: the whole spawn box")
+    p.add_argument("--object-yaw-range", type=_floats(2), default=None, metavar="LO,HI",
+                   help="objects' yaw in degrees, e.g. -45,45; default: the full circle")
     a = p.parse_args(argv)
     try:
         root = generate(a.task, a.episodes, a.root, a.workers, a.num_points, a.seed,
                         (a.image_height, a.image_width), a.cameras, a.video_cameras, a.depth_noise, a.repo_id,
-                        a.overwrite, a.max_attempts)
+                        a.overwrite, a.max_attempts, spawn_region=a.spawn_region,
+                        object_yaw_range=a.object_yaw_range)
     except KeyboardInterrupt:
         sys.exit(130)
     print(f"[generate] wrote {root}")

@@ -50,3 +50,27 @@ def test_dataset_round_trip(tmp_path, small_image):
 
     with pytest.raises(FileExistsError):
         generate("reach_target", 1, root, workers=1, num_points=128, image_size=small_image, progress=False)
+
+
+def test_restricted_placement_is_recorded_and_replays(tmp_path, small_image):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    region = (0.38, -0.12, 0.45, 0.0)
+    root = tmp_path / "reach_corner"
+    generate("reach_target", 1, root, workers=1, num_points=128, image_size=small_image, progress=False,
+             spawn_region=region)
+    meta = json.loads((root / "meta" / "hep_generation.json").read_text())
+    assert meta["spawn_region"] == list(region) and meta["object_yaw_range"] is None
+    cloud0 = LeRobotDataset("local/x", root=root)[0]["observation.point_cloud"].numpy()
+    seed = meta["episodes"][0]["seed"]
+    for restricted, same in ((region, True), (None, False)):
+        env = HEPSimEnv("reach_target", num_points=128, observation_height=small_image[0],
+                        observation_width=small_image[1], spawn_region=restricted)
+        try:
+            obs, _ = env.reset(seed=seed)
+            assert np.array_equal(obs["point_cloud"], cloud0) == same
+        finally:
+            env.close()
+    with pytest.raises(ValueError, match="inside"):  # refused before anything is written
+        generate("reach_target", 1, tmp_path / "bad", workers=1, spawn_region=(0.1, -0.12, 0.45, 0.0))
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "bad.partial").exists()

@@ -77,3 +77,59 @@ def test_reset_randomizes_positions_and_yaw():
         assert np.allclose(task.block_pos[:2], poses[2, :2])  # same seed, same episode
     finally:
         scene.close()
+
+
+def test_default_placement_draws_are_the_suite_s_usual_ones():
+    """``sample_xy`` / ``sample_yaw`` with unrestricted ranges consume the generator exactly as a plain
+    ``uniform(SPAWN_MIN, SPAWN_MAX)`` then ``uniform(-pi, pi)``: existing seeds keep their scenes."""
+    from lerobot_hep.sim import constants as C
+
+    task = make_task("pick_lift")
+    scene = UR5eScene(task)
+    try:
+        for seed in (0, 7):
+            scene.reset(seed)
+            rng = np.random.default_rng(seed)
+            assert np.array_equal(task.block_pos[:2], rng.uniform(C.SPAWN_MIN, C.SPAWN_MAX))
+            assert task.block_yaw == rng.uniform(-np.pi, np.pi)
+    finally:
+        scene.close()
+
+
+@pytest.mark.parametrize("name", ["pick_lift", "stack_blocks"])
+def test_restricted_placement_stays_inside_and_expert_succeeds(name):
+    region, yaw_deg = (0.45, -0.12, 0.62, 0.02), (0.0, 90.0)
+    task = make_task(name, spawn_region=region, object_yaw_range=yaw_deg)
+    scene = UR5eScene(task)
+    try:
+        for seed in range(12):
+            scene.reset(seed)
+            if name == "pick_lift":
+                xys, yaws = [task.block_pos[:2]], [task.block_yaw]
+            else:
+                xys, yaws = [task.red_xy, task.blue_xy], [task.red_yaw, task.blue_yaw]
+            for xy in xys:
+                assert np.all(xy >= region[:2]) and np.all(xy <= region[2:]), (seed, xy)
+            for yaw in yaws:
+                assert np.deg2rad(yaw_deg[0]) <= yaw <= np.deg2rad(yaw_deg[1]), (seed, yaw)
+        ok, *_ = run_expert(scene, task, 3)
+        assert ok, f"{name} expert failed in the restricted range"
+    finally:
+        scene.close()
+
+
+def test_bad_restrictions_are_refused():
+    with pytest.raises(ValueError, match="no object with a free yaw"):
+        make_task("reach_target", object_yaw_range=(0, 90))
+    with pytest.raises(ValueError, match="spawn box"):
+        make_task("open_drawer", spawn_region=(0.4, -0.1, 0.5, 0.1))
+    with pytest.raises(ValueError, match="inside"):
+        make_task("pick_lift", spawn_region=(0.0, -0.1, 0.5, 0.1))  # x below the spawn box
+    with pytest.raises(ValueError, match="non-empty"):
+        make_task("pick_lift", spawn_region=(0.5, 0.1, 0.45, 0.2))
+    with pytest.raises(ValueError, match="lo < hi"):
+        make_task("pick_lift", object_yaw_range=(90, 0))
+    from lerobot_hep.sim.config import HEPSimEnvConfig
+
+    with pytest.raises(ValueError, match="spawn_region takes 4 numbers"):
+        HEPSimEnvConfig(task="pick_lift", spawn_region=(0.4, 0.1))

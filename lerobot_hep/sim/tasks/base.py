@@ -52,12 +52,6 @@ def free_body_pose(scene, joint: str) -> tuple[np.ndarray, np.ndarray]:
     return scene.data.qpos[adr:adr + 3].copy(), rot.reshape(3, 3)
 
 
-def sample_xy(rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
-    lo = np.array(C.SPAWN_MIN) + margin
-    hi = np.array(C.SPAWN_MAX) - margin
-    return rng.uniform(lo, hi)
-
-
 def grasp_yaw(object_yaw: float, current_yaw: float, period: float) -> float:
     """The grasp yaw equivalent to ``object_yaw`` (mod ``period``, the object's symmetry) nearest ``current_yaw``."""
     return current_yaw + wrap_angle(object_yaw - current_yaw, period)
@@ -72,6 +66,44 @@ class Task:
     max_steps: int = 100
     objects_xml: str = ""
     extra_xml: str = ""  # top-level MJCF sections (contact excludes, equality constraints, ...)
+    places_xy: bool = True  # objects are placed with sample_xy (False: the task uses its own placement)
+    places_yaw: bool = True  # objects get a free yaw from sample_yaw (False: no yaw, or a fixed facing)
+
+    def __init__(self) -> None:
+        # Placement ranges; ``restrict`` narrows them for the generalization experiments (train on a part of
+        # the range, evaluate on all of it). The defaults reproduce the suite's usual draws exactly.
+        self.xy_region = (np.array(C.SPAWN_MIN), np.array(C.SPAWN_MAX))
+        self.yaw_range = (-np.pi, np.pi)
+
+    def restrict(self, xy_region=None, yaw_range=None) -> None:
+        """Narrow object placement to ``xy_region`` ``((x_min, y_min), (x_max, y_max))`` metres and/or
+        ``yaw_range`` ``(lo, hi)`` radians; both must lie inside the task's full ranges."""
+        if xy_region is not None:
+            if not self.places_xy:
+                raise ValueError(f"task {self.name!r} does not place objects in the spawn box: no spawn region")
+            lo, hi = (np.asarray(v, dtype=float) for v in xy_region)
+            full_lo, full_hi = self.xy_region
+            if lo.shape != (2,) or hi.shape != (2,) or np.any(lo >= hi) or np.any(lo < full_lo - 1e-9) \
+                    or np.any(hi > full_hi + 1e-9):
+                raise ValueError(f"spawn region {lo.tolist()}..{hi.tolist()} must be a non-empty box inside "
+                                 f"{full_lo.tolist()}..{full_hi.tolist()}")
+            self.xy_region = (lo, hi)
+        if yaw_range is not None:
+            if not self.places_yaw:
+                raise ValueError(f"task {self.name!r} has no object with a free yaw: no yaw range")
+            lo, hi = (float(v) for v in yaw_range)
+            if not -np.pi - 1e-9 <= lo < hi <= np.pi + 1e-9:
+                raise ValueError(f"yaw range ({lo:.3f}, {hi:.3f}) rad must satisfy -pi <= lo < hi <= pi")
+            self.yaw_range = (lo, hi)
+
+    def sample_xy(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
+        """An object position ``(2,)`` uniform in the spawn region shrunk by ``margin``."""
+        lo, hi = self.xy_region
+        return rng.uniform(lo + margin, hi - margin)
+
+    def sample_yaw(self, rng: np.random.Generator, size: int | None = None):
+        """Object yaw(s) uniform in ``yaw_range``."""
+        return rng.uniform(*self.yaw_range, size=size)
 
     def reset(self, scene, rng: np.random.Generator) -> None:
         """Randomize the objects (called by ``UR5eScene.reset`` before ``mj_forward``)."""

@@ -40,6 +40,8 @@ class OpenDrawer(Task):
     # The drawer slides inside the world-welded cabinet: their contacts are not filtered by default.
     extra_xml = '<contact><exclude body1="cabinet" body2="drawer"/></contact>'
 
+    places_xy = places_yaw = False  # the cabinet has its own placement: in front of the robot, facing it
+
     def reset(self, scene, rng):
         # Cabinet front roughly facing the robot (drawer pulls towards the base), +-30 deg of yaw.
         self.center = np.array([rng.uniform(0.55, 0.62), rng.uniform(-0.08, 0.08)])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_hep.sim.expert import Keyframe
-from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, grasp_yaw, sample_xy, set_free_body
+from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, grasp_yaw, set_free_body
 
 
 class PickLift(Task):
@@ -16,8 +16,8 @@ class PickLift(Task):
     objects_xml = block_xml("block", "0.85 0.2 0.15 1")
 
     def reset(self, scene, rng):
-        self.block_pos = np.r_[sample_xy(rng), BLOCK_HALF]
-        self.block_yaw = rng.uniform(-np.pi, np.pi)
+        self.block_pos = np.r_[self.sample_xy(rng), BLOCK_HALF]
+        self.block_yaw = self.sample_yaw(rng)
         set_free_body(scene, "block_joint", self.block_pos, self.block_yaw)
 
     def is_success(self, scene) -> bool:

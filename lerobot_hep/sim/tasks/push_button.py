@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_hep.sim.expert import Keyframe
-from lerobot_hep.sim.tasks.base import Task, grasp_yaw, sample_xy, set_fixed_body
+from lerobot_hep.sim.tasks.base import Task, grasp_yaw, set_fixed_body
 
 HOUSING_TOP = 0.03
 PLUNGER_TOP = 0.05  # at rest
@@ -29,8 +29,8 @@ class PushButton(Task):
     extra_xml = '<contact><exclude body1="button" body2="plunger"/></contact>'
 
     def reset(self, scene, rng):
-        self.button_xy = sample_xy(rng, margin=0.01)
-        self.button_yaw = rng.uniform(-np.pi, np.pi)
+        self.button_xy = self.sample_xy(rng, margin=0.01)
+        self.button_yaw = self.sample_yaw(rng)
         set_fixed_body(scene, "button", np.r_[self.button_xy, 0.0], self.button_yaw)
         self._adr = scene.model.joint("plunger_joint").qposadr[0]
         self.pressed = False

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_hep.sim.expert import Keyframe
-from lerobot_hep.sim.tasks.base import Task, sample_xy, set_fixed_body
+from lerobot_hep.sim.tasks.base import Task, set_fixed_body
 
 
 class ReachTarget(Task):
@@ -13,11 +13,12 @@ class ReachTarget(Task):
     description = "reach the red ball"
     max_steps = 40
     tolerance = 0.02
+    places_yaw = False  # a sphere
     objects_xml = ('<body name="target" pos="0.5 0 0.15"><geom name="target_geom" type="sphere" size="0.02" '
                    'rgba="0.9 0.1 0.1 1" contype="0" conaffinity="0"/></body>')
 
     def reset(self, scene, rng):
-        self.target = np.r_[sample_xy(rng), rng.uniform(0.05, 0.25)]
+        self.target = np.r_[self.sample_xy(rng), rng.uniform(0.05, 0.25)]
         set_fixed_body(scene, "target", self.target, 0.0)
 
     def is_success(self, scene) -> bool:

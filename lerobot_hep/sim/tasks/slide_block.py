@@ -6,7 +6,7 @@ import numpy as np
 
 from lerobot_hep.sim import constants as C
 from lerobot_hep.sim.expert import Keyframe
-from lerobot_hep.sim.tasks.base import (BLOCK_HALF, Task, block_xml, free_body_pose, sample_xy, set_fixed_body,
+from lerobot_hep.sim.tasks.base import (BLOCK_HALF, Task, block_xml, free_body_pose, set_fixed_body,
                                         set_free_body)
 from lerobot_hep.sim.transforms import wrap_angle
 
@@ -26,7 +26,7 @@ class SlideBlock(Task):
     def reset(self, scene, rng):
         lo, hi = np.array(C.SPAWN_MIN), np.array(C.SPAWN_MAX)
         for _ in range(1000):  # a block and one of its face normals whose goal also lies in the spawn box
-            xy, yaw = sample_xy(rng), rng.uniform(-np.pi, np.pi)
+            xy, yaw = self.sample_xy(rng), self.sample_yaw(rng)
             face = yaw + rng.integers(4) * np.pi / 2
             direction = np.array([np.cos(face), np.sin(face)])
             goal = xy + self.distance * direction

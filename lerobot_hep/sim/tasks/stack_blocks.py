@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_hep.sim.expert import Keyframe
-from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, grasp_yaw, sample_xy, set_free_body
+from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, grasp_yaw, set_free_body
 
 
 class StackBlocks(Task):
@@ -16,12 +16,12 @@ class StackBlocks(Task):
     objects_xml = block_xml("red_block", "0.85 0.2 0.15 1") + block_xml("blue_block", "0.15 0.3 0.85 1")
 
     def reset(self, scene, rng):
-        self.red_xy = sample_xy(rng)
+        self.red_xy = self.sample_xy(rng)
         for _ in range(1000):
-            self.blue_xy = sample_xy(rng)
+            self.blue_xy = self.sample_xy(rng)
             if np.linalg.norm(self.blue_xy - self.red_xy) >= self.min_separation:
                 break
-        self.red_yaw, self.blue_yaw = rng.uniform(-np.pi, np.pi, size=2)
+        self.red_yaw, self.blue_yaw = self.sample_yaw(rng, size=2)
         set_free_body(scene, "red_block_joint", np.r_[self.red_xy, BLOCK_HALF], self.red_yaw)
         set_free_body(scene, "blue_block_joint", np.r_[self.blue_xy, BLOCK_HALF], self.blue_yaw)
 

@@ -1,0 +1,40 @@
+"""benchmarks/run_grid.py's bookkeeping: row labels, the report's tables and the generalization section."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+spec = importlib.util.spec_from_file_location("run_grid", Path(__file__).parents[1] / "benchmarks" / "run_grid.py")
+run_grid = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(run_grid)
+
+
+def row(task, method, demos, success, train_range="full"):
+    lo, hi = max(0.0, success - 0.1), min(1.0, success + 0.1)
+    return {"task": task, "method": method, "demos": demos, "success": success, "seed": 0, "episodes": 50,
+            "train_steps": 400, "wall_s": 60.0, "ci_low": lo, "ci_high": hi, "train_range": train_range}
+
+
+def test_train_range_labels():
+    assert run_grid.train_range(None, None) == "full"
+    assert run_grid.train_range("0,90", None) == "yaw0:90"
+    assert run_grid.train_range("0,90", "0.4,-0.1,0.5,0.1") == "yaw0:90+xy0.4:-0.1:0.5:0.1"
+
+
+def test_report_tables_means_and_generalization(tmp_path):
+    rows = [row("a", "hep", 10, 0.8), row("b", "hep", 10, 0.6), row("a", "diffusion", 10, 0.2),
+            row("a", "hep", 10, 0.5, "yaw0:90"), {k: v for k, v in row("b", "diffusion", 10, 0.4).items()
+                                                   if k != "train_range"}]  # rows from before train_range
+    run_grid.report(tmp_path, rows)
+    md = (tmp_path / "grid.md").read_text()
+    hep = next(line for line in md.splitlines() if line.startswith("| hep |"))
+    assert "0.80 [0.70, 0.90]" in hep and hep.rstrip(" |").endswith("0.70")  # mean over both tasks
+    diffusion = next(line for line in md.splitlines() if line.startswith("| diffusion |"))
+    assert diffusion.rstrip(" |").endswith("0.30")
+    general = md.split("## Generalization")[1]
+    assert "| a | yaw0:90 | 10 | hep | 0.50 [0.40, 0.60] | 0.80 |" in general
+    assert "5 rows" in md
+    assert (tmp_path / "success_vs_demos.png").stat().st_size > 0
