@@ -93,7 +93,8 @@ class Task:
                 raise ValueError(f"task {self.name!r} has no object with a free yaw: no yaw range")
             lo, hi = (float(v) for v in yaw_range)
             if not -np.pi - 1e-9 <= lo < hi <= np.pi + 1e-9:
-                raise ValueError(f"yaw range ({lo:.3f}, {hi:.3f}) rad must satisfy -pi <= lo < hi <= pi")
+                raise ValueError(f"yaw range ({np.rad2deg(lo):.1f}, {np.rad2deg(hi):.1f}) degrees must satisfy "
+                                 "-180 <= lo < hi <= 180")
             self.yaw_range = (lo, hi)
 
     def sample_xy(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
