@@ -2,13 +2,15 @@
 
 Importing this package registers, without importing anything heavy (no escnn, mujoco or device SDKs):
 the ``hep`` policy config (``--policy.type=hep``), the ``hep_sim`` env config (``--env.type=hep_sim``), the
+``hep_metaworld`` env config (``--env.type=hep_metaworld``, Meta-World; metaworld itself is imported lazily), the
 ``ur5e`` robot (``--robot.type=ur5e``) and the ``spacemouse`` teleoperator (``--teleop.type=spacemouse``).
 LeRobot's CLIs import it through the ``lerobot_policy_hep`` shim.
 """
 
+from .metaworld.config import HEPMetaWorldEnvConfig
 from .policy.configuration_hep import HEPConfig
 from .real import SpaceMouseConfig, UR5eConfig
 from .sim.config import HEPSimEnvConfig
 
-__all__ = ["HEPConfig", "HEPSimEnvConfig", "SpaceMouseConfig", "UR5eConfig"]
+__all__ = ["HEPConfig", "HEPMetaWorldEnvConfig", "HEPSimEnvConfig", "SpaceMouseConfig", "UR5eConfig"]
 __version__ = "0.1.0"

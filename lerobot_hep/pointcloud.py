@@ -24,6 +24,8 @@ __all__ = [
     "farthest_point_sampling",
     "fuse_point_cloud",
     "intrinsics_from_fovy",
+    "mujoco_camera_intrinsics",
+    "mujoco_camera_to_world",
     "project_points",
     "sample_points",
 ]
@@ -227,6 +229,25 @@ def intrinsics_from_fovy(fovy_deg: float, height: int, width: int) -> np.ndarray
     ``fy = H / (2 tan(fovy / 2))``, principal point at the image centre, pixel centres at integer coordinates)."""
     f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2)
     return np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+_OPENCV_FROM_MUJOCO_CAM = np.diag([1.0, -1.0, -1.0])  # MuJoCo cameras look along -z with y up
+
+
+def mujoco_camera_intrinsics(model, camera: str, height: int, width: int) -> np.ndarray:
+    """Pinhole ``K`` (3, 3) of a fixed MuJoCo camera rendered at ``height`` x ``width`` (``model``: an
+    ``mujoco.MjModel``; duck-typed, so this module does not import mujoco)."""
+    return intrinsics_from_fovy(float(model.camera(camera).fovy[0]), height, width)
+
+
+def mujoco_camera_to_world(model, data, camera: str) -> np.ndarray:
+    """(4, 4) transform from OpenCV camera axes (x right, y down, z forward) to MuJoCo's world frame for a camera of
+    ``model`` in the state ``data`` (``mujoco.MjData`` after ``mj_forward``)."""
+    cam = model.camera(camera).id
+    t = np.eye(4)
+    t[:3, :3] = data.cam_xmat[cam].reshape(3, 3) @ _OPENCV_FROM_MUJOCO_CAM
+    t[:3, 3] = data.cam_xpos[cam]
+    return t
 
 
 def project_points(xyz, intrinsics, cam_to_base) -> Tensor:

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build the project's environment from nothing: system libraries, a Python 3.12 venv, torch, escnn (over a
-# lie_learn rebuilt for numpy 2) and this package with its sim/viz/test extras. Idempotent: a second run only
+# lie_learn rebuilt for numpy 2) and this package with its sim/viz/test/metaworld extras. Idempotent: a second run only
 # checks a stamp and returns in seconds.
 #   HEP_VENV   where the venv goes (default: .venv in the repository)
 set -euo pipefail
@@ -45,9 +45,9 @@ LIE_WHEEL=$("$VENV/bin/python" scripts/build_lie_learn.py "$VENV/wheelhouse")
 "${PIP[@]}" install "${C[@]}" scipy joblib autograd pymanopt requests
 "${PIP[@]}" install --no-deps "escnn==1.0.11"
 echo "[setup] lerobot_policy_hep and its extras"
-"${PIP[@]}" install "${C[@]}" -e ".[sim,viz,test]"
+"${PIP[@]}" install "${C[@]}" -e ".[sim,viz,test,metaworld]"
 "$VENV/bin/python" - <<'PY'
-import escnn.gspaces, lerobot, mujoco, torch  # noqa: F401  fail loudly if any piece is broken
+import escnn.gspaces, lerobot, metaworld, mujoco, torch  # noqa: F401  fail loudly if any piece is broken
 print(f"[setup] ok: torch {torch.__version__}, lerobot {lerobot.__version__}, mujoco {mujoco.__version__}")
 PY
 echo "$stamp_src" > "$VENV/.hep-stamp"

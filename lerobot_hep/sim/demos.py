@@ -1,4 +1,5 @@
-"""Run a task's scripted expert in :class:`HEPSimEnv` and collect one episode (used by generate, bench, tests)."""
+"""Run a task's scripted expert in :class:`HEPSimEnv` (or the Meta-World wrapper
+:class:`lerobot_hep.metaworld.env.HEPMetaWorldEnv`) and collect one episode (used by generate, bench, tests)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ import numpy as np
 class Episode:
     """One expert rollout. ``T`` frames; frame ``t`` pairs observation ``o_t`` with the action ``a_t`` taken in it.
 
-    point_cloud (T, N, 6) float32, state (T, 10) float32 (pose10 of the TCP + measured gripper), action (T, 10)
-    float32 (absolute target pose10 + gripper command), images {camera: (T, H, W, 3) uint8}, success (bool, at
-    the end of the script), keyframe_steps (the expert's keyframe indices: end of each hold), seed.
+    point_cloud (T, N, 6) float32, state (T, D) float32 (the env's ``agent_pos``: pose10 of the TCP + measured
+    gripper in the UR5e suite, D = 10), action (T, D) float32 (absolute target in the same layout), images
+    {camera: (T, H, W, 3) uint8}, success (bool, at the end of the script), keyframe_steps (the expert's keyframe
+    indices: end of each hold), seed.
     """
 
     seed: int
@@ -30,8 +32,9 @@ class Episode:
 
 
 def run_expert_episode(env, seed: int, record: bool = True) -> Episode:
-    """Reset ``env`` (an unwrapped :class:`HEPSimEnv`, ``terminate_on_success=False`` recommended) with ``seed``
-    and run the expert to the end of its script (capped at the env's step limit)."""
+    """Reset ``env`` (an unwrapped :class:`HEPSimEnv` or ``HEPMetaWorldEnv``, ``terminate_on_success=False``
+    recommended) with ``seed`` and run the expert to the end of its script (capped at the env's step limit), or
+    until the expert reports ``done`` (closed-loop experts that stop once the task is solved)."""
     obs, _ = env.reset(seed=seed)
     expert = env.make_expert()
     clouds, states, actions, images = [], [], [], {c: [] for c in obs.get("pixels", {})}
@@ -46,16 +49,17 @@ def run_expert_episode(env, seed: int, record: bool = True) -> Episode:
                 images[c].append(img)
         obs, _, terminated, truncated, info = env.step(action)
         success = bool(info["is_success"])
-        if terminated or truncated:
+        if terminated or truncated or getattr(expert, "done", False):
             break
     stack = (lambda xs, shape, dt: np.stack(xs) if xs else np.zeros((0, *shape), dt))
     n = env.num_points
+    state_shape, action_shape = env.observation_space["agent_pos"].shape, env.action_space.shape
     return Episode(
         seed=int(seed),
         task=env.task,
         point_cloud=stack(clouds, (n, 6), np.float32),
-        state=stack(states, (10,), np.float32),
-        action=stack(actions, (10,), np.float32),
+        state=stack(states, state_shape, np.float32),
+        action=stack(actions, action_shape, np.float32),
         images={c: np.stack(v) for c, v in images.items() if v},
         success=success,
         keyframe_steps=[k for k in expert.keyframe_steps if k < len(actions)],

@@ -19,7 +19,7 @@ from gymnasium import spaces
 from lerobot_hep.sim import constants as C
 from lerobot_hep.sim.scene import UR5eScene
 from lerobot_hep.sim.tasks import make_task
-from lerobot_hep.sim.transforms import from_pose10, pose10
+from lerobot_hep.sim.transforms import POSE10_NAMES, from_pose10, pose10
 
 
 def _names(x) -> tuple[str, ...]:
@@ -56,6 +56,15 @@ class HEPSimEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": C.CONTROL_HZ}
+    STATE_NAMES = ACTION_NAMES = POSE10_NAMES  # dataset feature names (lerobot_hep.sim.generate)
+    ROBOT_TYPE = "ur5e"
+
+    @staticmethod
+    def describe(task: str) -> str:
+        """Language description of ``task`` (the dataset's task string)."""
+        from lerobot_hep.sim.tasks import TASKS
+
+        return TASKS[task].description
 
     def __init__(self, task: str = "pick_lift", num_points: int = 1024, observation_height: int = 120,
                  observation_width: int = 160, cameras=C.CAMERAS, pixel_cameras=("front",),

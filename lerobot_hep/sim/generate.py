@@ -1,9 +1,13 @@
 """Write scripted-expert demonstrations of one task to a LeRobotDataset v3.
 
     python -m lerobot_hep.sim.generate --task pick_lift --episodes 20 --root data/pick_lift [--workers 2]
+    python -m lerobot_hep.sim.generate --suite metaworld --task reach-v3 --episodes 20 --root data/mw_reach
 
-Features: ``observation.point_cloud`` (N, 6) float32, ``observation.state`` (10,) and ``action`` (10,) float32
-(pose10), ``observation.images.<cam>`` (H, W, 3) video, ``episode_seed`` (1,) int64 (``env.reset(seed=...)``
+``--suite`` picks the env: ``sim`` (default, the MuJoCo UR5e suite, :class:`lerobot_hep.sim.env.HEPSimEnv`) or
+``metaworld`` (:class:`lerobot_hep.metaworld.env.HEPMetaWorldEnv`, Meta-World's scripted policies).
+Features: ``observation.point_cloud`` (N, 6) float32, ``observation.state`` (D,) and ``action`` (D,) float32 (the
+env's layout: pose10, D = 10, in the UR5e suite; ``[x, y, z, gripper]``, D = 4, in Meta-World),
+``observation.images.<cam>`` (H, W, 3) video, ``episode_seed`` (1,) int64 (``env.reset(seed=...)``
 replays the episode), and the task string. Only episodes where the expert succeeded are kept; seeds are tried in
 order from ``--seed``, so the dataset is the same for any number of workers.
 
@@ -28,19 +32,39 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_hep.metaworld import constants as MW
 from lerobot_hep.sim.registration import TASK_NAMES
 
 _ENV = None  # one env per worker process
 
+# suite -> (env class "module:Class", task names, default point-cloud cameras, default video cameras, repo prefix).
+# The env class provides STATE_NAMES, ACTION_NAMES, ROBOT_TYPE, metadata["render_fps"] and describe(task).
+SUITES = {
+    "sim": ("lerobot_hep.sim.env:HEPSimEnv", TASK_NAMES, "front,left,right", "front", "hep_sim"),
+    "metaworld": ("lerobot_hep.metaworld.env:HEPMetaWorldEnv", MW.TASK_NAMES, ",".join(MW.CAMERAS),
+                  ",".join(MW.PIXEL_CAMERAS), "hep_metaworld"),
+}
 
-def dataset_features(num_points: int, image_size: tuple[int, int], video_cameras) -> dict:
-    """LeRobotDataset feature spec of the demos."""
+
+def env_class(suite: str):
+    """The env class of ``suite`` (imports it, and so mujoco)."""
+    import importlib
+
+    module, name = SUITES[suite][0].split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def dataset_features(num_points: int, image_size: tuple[int, int], video_cameras, state_names=None,
+                     action_names=None) -> dict:
+    """LeRobotDataset feature spec of the demos (state / action names default to the UR5e suite's pose10)."""
     from lerobot_hep.sim.transforms import POSE10_NAMES
 
+    state_names = list(state_names or POSE10_NAMES)
+    action_names = list(action_names or state_names)
     feats = {
         "observation.point_cloud": {"dtype": "float32", "shape": (num_points, 6), "names": None},
-        "observation.state": {"dtype": "float32", "shape": (10,), "names": list(POSE10_NAMES)},
-        "action": {"dtype": "float32", "shape": (10,), "names": list(POSE10_NAMES)},
+        "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": state_names},
+        "action": {"dtype": "float32", "shape": (len(action_names),), "names": action_names},
         "episode_seed": {"dtype": "int64", "shape": (1,), "names": None},
     }
     for cam in video_cameras:
@@ -50,7 +74,7 @@ def dataset_features(num_points: int, image_size: tuple[int, int], video_cameras
     return feats
 
 
-def _init_worker(env_kwargs: dict, ignore_sigint: bool = False) -> None:
+def _init_worker(env_kwargs: dict, ignore_sigint: bool = False, suite: str = "sim") -> None:
     if ignore_sigint:  # Ctrl-C is handled by the writer, which then terminates the pool
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -58,9 +82,7 @@ def _init_worker(env_kwargs: dict, ignore_sigint: bool = False) -> None:
 
     torch.set_num_threads(1)  # workers share the cores; intra-op threads only add contention here
     global _ENV
-    from lerobot_hep.sim.env import HEPSimEnv
-
-    _ENV = HEPSimEnv(**env_kwargs)
+    _ENV = env_class(suite)(**env_kwargs)
 
 
 def _simulate(seed: int):
@@ -69,10 +91,10 @@ def _simulate(seed: int):
     return run_expert_episode(_ENV, seed)
 
 
-def _episodes(env_kwargs: dict, seeds, workers: int):
+def _episodes(env_kwargs: dict, seeds, workers: int, suite: str = "sim"):
     """Yield episodes for ``seeds`` in order, simulated by ``workers`` processes (inline when <= 1)."""
     if workers <= 1:
-        _init_worker(env_kwargs)
+        _init_worker(env_kwargs, suite=suite)
         try:
             for s in seeds:
                 yield _simulate(s)
@@ -80,7 +102,7 @@ def _episodes(env_kwargs: dict, seeds, workers: int):
             _ENV.close()
         return
     ctx = mp.get_context("spawn")  # fresh interpreters: no GL / torch thread state inherited from the writer
-    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(env_kwargs, True))
+    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(env_kwargs, True, suite))
     try:
         yield from pool.imap(_simulate, seeds, chunksize=1)
     finally:
@@ -89,20 +111,29 @@ def _episodes(env_kwargs: dict, seeds, workers: int):
 
 
 def generate(task: str, episodes: int, root: str | Path, workers: int = 2, num_points: int = 1024,
-             seed: int = 0, image_size: tuple[int, int] = (120, 160), cameras: str = "front,left,right",
-             video_cameras: str = "front", depth_noise: bool = False, repo_id: str | None = None,
+             seed: int = 0, image_size: tuple[int, int] = (120, 160), cameras: str | None = None,
+             video_cameras: str | None = None, depth_noise: bool = False, repo_id: str | None = None,
              overwrite: bool = False, max_attempts: int | None = None, progress: bool = True,
              spawn_region: tuple[float, float, float, float] | None = None,
-             object_yaw_range: tuple[float, float] | None = None) -> Path:
+             object_yaw_range: tuple[float, float] | None = None, suite: str = "sim") -> Path:
     """Generate ``episodes`` successful demos into ``root``; returns the dataset root. See the module doc.
 
-    ``spawn_region`` / ``object_yaw_range`` (degrees) restrict where objects are placed (``HEPSimEnv``), for
+    ``cameras`` / ``video_cameras`` (comma-separated) default to the suite's (``SUITES``). ``spawn_region`` /
+    ``object_yaw_range`` (degrees, UR5e suite only) restrict where objects are placed (``HEPSimEnv``), for
     training on part of the task's range; they are recorded in ``meta/hep_generation.json``."""
-    if task not in TASK_NAMES:
-        raise ValueError(f"unknown task {task!r}; available: {list(TASK_NAMES)}")
-    from lerobot_hep.sim.tasks import make_task
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; available: {list(SUITES)}")
+    _, tasks, default_cams, default_vcams, _ = SUITES[suite]
+    if task not in tasks:
+        raise ValueError(f"unknown task {task!r} for suite {suite!r}; available: {list(tasks)}")
+    cameras = default_cams if cameras is None else cameras
+    video_cameras = default_vcams if video_cameras is None else video_cameras
+    if suite == "sim":
+        from lerobot_hep.sim.tasks import make_task
 
-    make_task(task, spawn_region, object_yaw_range)  # a bad restriction fails here, not inside a worker
+        make_task(task, spawn_region, object_yaw_range)  # a bad restriction fails here, not inside a worker
+    elif spawn_region is not None or object_yaw_range is not None:
+        raise ValueError(f"spawn_region / object_yaw_range are options of the 'sim' suite, not of {suite!r}")
     root = Path(root).expanduser().resolve()
     partial = root.with_name(root.name + ".partial")
     lock = root.with_name(root.name + ".lock")
@@ -110,7 +141,7 @@ def generate(task: str, episodes: int, root: str | Path, workers: int = 2, num_p
     try:
         return _generate(task, episodes, root, partial, workers, num_points, seed, image_size, cameras,
                          video_cameras, depth_noise, repo_id, overwrite, max_attempts, progress, spawn_region,
-                         object_yaw_range)
+                         object_yaw_range, suite)
     finally:
         lock.unlink(missing_ok=True)
 
@@ -130,7 +161,8 @@ def _acquire(lock: Path) -> None:
 
 
 def _generate(task, episodes, root, partial, workers, num_points, seed, image_size, cameras, video_cameras,
-              depth_noise, repo_id, overwrite, max_attempts, progress, spawn_region, object_yaw_range) -> Path:
+              depth_noise, repo_id, overwrite, max_attempts, progress, spawn_region, object_yaw_range,
+              suite="sim") -> Path:
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm import tqdm
@@ -149,11 +181,14 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
     vcams = [c.strip() for c in video_cameras.split(",") if c.strip()]
     env_kwargs = dict(task=task, num_points=num_points, observation_height=image_size[0],
                       observation_width=image_size[1], cameras=cams, pixel_cameras=vcams,
-                      depth_noise=depth_noise, terminate_on_success=False, spawn_region=spawn_region,
-                      object_yaw_range=object_yaw_range)
-    ds = LeRobotDataset.create(repo_id=repo_id or f"local/hep_sim_{task}", fps=10,
-                               features=dataset_features(num_points, image_size, vcams), root=partial,
-                               robot_type="ur5e", use_videos=True)
+                      depth_noise=depth_noise, terminate_on_success=False)
+    if suite == "sim":
+        env_kwargs.update(spawn_region=spawn_region, object_yaw_range=object_yaw_range)
+    cls = env_class(suite)
+    ds = LeRobotDataset.create(repo_id=repo_id or f"local/{SUITES[suite][4]}_{task}", fps=cls.metadata["render_fps"],
+                               features=dataset_features(num_points, image_size, vcams, cls.STATE_NAMES,
+                                                         cls.ACTION_NAMES),
+                               root=partial, robot_type=cls.ROBOT_TYPE, use_videos=True)
     max_attempts = max_attempts or 2 * episodes + 10
     seeds = list(range(seed, seed + max_attempts))
     kept: list[dict] = []
@@ -161,13 +196,11 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
     bar = tqdm(total=episodes, desc=f"{task} demos", unit="ep", disable=not progress)
     description = None
     try:
-        for ep in _episodes(env_kwargs, seeds, workers):
+        for ep in _episodes(env_kwargs, seeds, workers, suite):
             attempts += 1
             if ep.success and len(ep) > 0:
                 if description is None:
-                    from lerobot_hep.sim.tasks import TASKS
-
-                    description = TASKS[task].description
+                    description = cls.describe(task)
                 for t in range(len(ep)):
                     frame = {
                         "observation.point_cloud": ep.point_cloud[t],
@@ -195,7 +228,7 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
     if len(kept) < episodes:
         raise RuntimeError(f"only {len(kept)}/{episodes} expert successes in {attempts} attempts for {task}")
     ds.finalize()
-    meta = {"task": task, "description": description, "episodes": kept, "attempts": attempts,
+    meta = {"suite": suite, "task": task, "description": description, "episodes": kept, "attempts": attempts,
             "seed": seed, "num_points": num_points, "image_size": list(image_size), "cameras": cams,
             "video_cameras": vcams, "depth_noise": depth_noise, "workers": workers,
             "spawn_region": None if spawn_region is None else list(spawn_region),
@@ -221,7 +254,9 @@ def _floats(n: int):
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--task", required=True, choices=TASK_NAMES)
+    p.add_argument("--suite", default="sim", choices=list(SUITES),
+                   help="sim: the MuJoCo UR5e suite; metaworld: Meta-World V3 (the metaworld extra)")
+    p.add_argument("--task", required=True, help=f"sim: {', '.join(TASK_NAMES)}; metaworld: {', '.join(MW.TASK_NAMES)}")
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--root", required=True, help="output dataset directory")
     p.add_argument("--workers", type=int, default=2, help="simulation processes (<=1: inline)")
@@ -229,8 +264,10 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=0, help="first seed tried")
     p.add_argument("--image-height", type=int, default=120)
     p.add_argument("--image-width", type=int, default=160)
-    p.add_argument("--cameras", default="front,left,right", help="cameras fused into the point cloud")
-    p.add_argument("--video-cameras", default="front", help="cameras stored as observation.images.<cam>")
+    p.add_argument("--cameras", default=None, help="cameras fused into the point cloud (sim default: front,left,"
+                   f"right; metaworld: {','.join(MW.CAMERAS)})")
+    p.add_argument("--video-cameras", default=None, help="cameras stored as observation.images.<cam> (sim "
+                   f"default: front; metaworld: {','.join(MW.PIXEL_CAMERAS)}; empty string: none)")
     p.add_argument("--depth-noise", action="store_true", help="D455-like depth noise and holes")
     p.add_argument("--repo-id", default=None)
     p.add_argument("--overwrite", action="store_true")
@@ -240,11 +277,13 @@ def main(argv=None) -> None:
     p.add_argument("--object-yaw-range", type=_floats(2), default=None, metavar="LO,HI",
                    help="objects' yaw in degrees, e.g. -45,45; default: the full circle")
     a = p.parse_args(argv)
+    if a.task not in SUITES[a.suite][1]:
+        p.error(f"unknown task {a.task!r} for --suite {a.suite}; choose from {', '.join(SUITES[a.suite][1])}")
     try:
         root = generate(a.task, a.episodes, a.root, a.workers, a.num_points, a.seed,
                         (a.image_height, a.image_width), a.cameras, a.video_cameras, a.depth_noise, a.repo_id,
                         a.overwrite, a.max_attempts, spawn_region=a.spawn_region,
-                        object_yaw_range=a.object_yaw_range)
+                        object_yaw_range=a.object_yaw_range, suite=a.suite)
     except KeyboardInterrupt:
         sys.exit(130)
     print(f"[generate] wrote {root}")

@@ -8,21 +8,17 @@ gripper)``, ``step_control()``, ``cameras``, ``render_rgbd(camera)``, ``camera_i
 
 from __future__ import annotations
 
-import atexit
-import weakref
 from pathlib import Path
 
 import numpy as np
 
 from lerobot_hep.sim import constants as C
-from lerobot_hep.sim._mujoco import mujoco
+from lerobot_hep.sim._mujoco import close_at_exit, mujoco, register_exit_hook
 from lerobot_hep.sim.ik import DLSIK
 from lerobot_hep.sim.transforms import project_to_so3, tool_down
 
 ASSET_DIR = Path(__file__).parent / "assets"
 SCENE_XML = ASSET_DIR / "ur5e_scene.xml"
-_OPENCV_FROM_MUJOCO_CAM = np.diag([1.0, -1.0, -1.0])  # MuJoCo cameras look along -z with y up
-_LIVE_SCENES: weakref.WeakSet = weakref.WeakSet()
 
 
 def build_model_xml(objects_xml: str = "", extra_xml: str = "") -> str:
@@ -63,7 +59,7 @@ class UR5eScene:
         self._safe_min, self._safe_max = np.array(C.SAFE_MIN), np.array(C.SAFE_MAX)
         self.rng = np.random.default_rng(0)
         self.home_q = self._solve_home()
-        _LIVE_SCENES.add(self)
+        close_at_exit(self)
         self.reset(0)
 
     # ------------------------------------------------------------------ state
@@ -157,7 +153,7 @@ class UR5eScene:
         if r is None:
             r = mujoco.Renderer(self.model, size[0], size[1])
             self._renderers[size] = r
-            _register_exit_hook()  # after mujoco.egl registered its own, so ours runs first (LIFO)
+            register_exit_hook()  # after mujoco.egl registered its own, so ours runs first (LIFO)
         return r
 
     def render_rgbd(self, camera: str, image_size: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -178,18 +174,16 @@ class UR5eScene:
 
     def camera_intrinsics(self, camera: str, image_size: tuple[int, int] | None = None) -> np.ndarray:
         """Pinhole ``K`` (3, 3) for ``render_rgbd`` images of this camera."""
-        from lerobot_hep.pointcloud import intrinsics_from_fovy
+        from lerobot_hep.pointcloud import mujoco_camera_intrinsics
 
         h, w = image_size or self.image_size
-        return intrinsics_from_fovy(float(self.model.camera(camera).fovy[0]), h, w)
+        return mujoco_camera_intrinsics(self.model, camera, h, w)
 
     def camera_to_base(self, camera: str) -> np.ndarray:
         """(4, 4) transform from OpenCV camera axes (x right, y down, z forward) to the base frame."""
-        cam = self.model.camera(camera).id
-        t = np.eye(4)
-        t[:3, :3] = self.data.cam_xmat[cam].reshape(3, 3) @ _OPENCV_FROM_MUJOCO_CAM
-        t[:3, 3] = self.data.cam_xpos[cam]
-        return t
+        from lerobot_hep.pointcloud import mujoco_camera_to_world
+
+        return mujoco_camera_to_world(self.model, self.data, camera)  # the robot base is the world origin
 
     def rgbd_frames(self, cameras=None, depth_noise: bool = False, generator=None) -> list:
         """``RGBDFrame`` per camera (optionally with D455-like depth noise and holes)."""
@@ -222,18 +216,3 @@ class UR5eScene:
 
     def __del__(self):
         self.close()
-
-
-_HOOKED = False
-
-
-def _register_exit_hook() -> None:
-    global _HOOKED
-    if not _HOOKED:
-        atexit.register(_close_all)
-        _HOOKED = True
-
-
-def _close_all() -> None:
-    for scene in list(_LIVE_SCENES):
-        scene.close()
