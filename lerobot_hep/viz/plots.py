@@ -246,6 +246,7 @@ def plot_success_vs_demos(rows: Sequence[dict], out_png: str | Path, title: str 
             ax.errorbar(xs, ys, yerr=err, marker="o", ms=4, capsize=3, lw=1.6, label=m, color=colour[m],
                         ls="--" if m == "diffusion" else "-")
         ax.set_xscale("log")
+        ax.set_xlim(min(all_demos) / 1.6, max(all_demos) * 1.6)  # also when there is a single demo count
         ax.set_xticks(all_demos, [str(d) for d in all_demos])
         ax.minorticks_off()
         ax.set_ylim(-0.03, 1.03)
