@@ -22,8 +22,9 @@ import yaml
 
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 
-from .synthetic_data import episode, make_dataset
-from .test_policy import N_POINTS, SMALL
+from .synthetic_data import episode
+from .test_lerobot_cli import tiny_dataset_and_config
+from .test_policy import N_POINTS
 
 REPO_ID = "hep-user/hep_tiny_pick"
 
@@ -86,11 +87,7 @@ def test_push_to_hub_uploads_a_loadable_policy(tmp_path, monkeypatch, local_hub)
     from lerobot.policies.factory import make_pre_post_processors
     from lerobot.scripts import lerobot_train
 
-    root = tmp_path / "data"
-    make_dataset(root, episodes=3, num_points=N_POINTS)
-    policy = {k: list(v) if isinstance(v, tuple) else v for k, v in SMALL.items()}
-    config = tmp_path / "hep_tiny.json"
-    config.write_text(json.dumps({"policy": {"type": "hep", **policy}}))
+    root, config = tiny_dataset_and_config(tmp_path)  # push_to_hub is switched on below, on the command line
     out = tmp_path / "run"
     monkeypatch.setattr(sys, "argv", [
         "lerobot-train", f"--config_path={config}", "--dataset.repo_id=local/hep_synthetic",

@@ -21,12 +21,18 @@ def train(*args):
     return proc.stdout + proc.stderr
 
 
-def test_train_checkpoint_and_resume(tmp_path):
+def tiny_dataset_and_config(tmp_path: Path, **policy_overrides) -> tuple[Path, Path]:
+    """A 3-episode synthetic dataset and a ``--config_path`` JSON with the test-sized HEP policy."""
     root = tmp_path / "data"
     make_dataset(root, episodes=3, num_points=N_POINTS)
     policy = {k: list(v) if isinstance(v, tuple) else v for k, v in SMALL.items()}
     config = tmp_path / "hep_tiny.json"
-    config.write_text(json.dumps({"policy": {"type": "hep", "push_to_hub": False, **policy}}))
+    config.write_text(json.dumps({"policy": {"type": "hep", "push_to_hub": False, **policy, **policy_overrides}}))
+    return root, config
+
+
+def test_train_checkpoint_and_resume(tmp_path):
+    root, config = tiny_dataset_and_config(tmp_path)
     out = tmp_path / "run"
     common = ["--wandb.enable=false", "--num_workers=0", "--batch_size=2", "--log_freq=1", "--save_freq=2"]
     log = train(f"--config_path={config}", "--dataset.repo_id=local/hep_synthetic", f"--dataset.root={root}",
@@ -49,11 +55,7 @@ def test_two_process_training_through_accelerate(tmp_path):
     DDP wraps HEP, each rank draws its own shard, rank 0 writes a checkpoint that loads back."""
     from lerobot_hep.policy.modeling_hep import HEPPolicy
 
-    root = tmp_path / "data"
-    make_dataset(root, episodes=3, num_points=N_POINTS)
-    policy = {k: list(v) if isinstance(v, tuple) else v for k, v in SMALL.items()}
-    config = tmp_path / "hep_tiny.json"
-    config.write_text(json.dumps({"policy": {"type": "hep", "push_to_hub": False, **policy}}))
+    root, config = tiny_dataset_and_config(tmp_path)
     out = tmp_path / "run"
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
     accelerate = Path(sys.executable).with_name("accelerate")
