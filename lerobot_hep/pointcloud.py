@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 __all__ = [
+    "camera_names",
     "RGBDFrame",
     "add_depth_noise",
     "crop_to_workspace",
@@ -222,6 +223,15 @@ def add_depth_noise(depth, generator: torch.Generator | None = None, axial_coeff
         drop = dz & (torch.rand(d.shape, generator=generator) < edge_dropout)
         noisy[drop] = float("nan")
     return noisy
+
+
+def camera_names(cameras) -> tuple[str, ...]:
+    """Camera names from a comma-separated string, an iterable of names or ``None`` (no cameras)."""
+    if cameras is None:
+        return ()
+    if isinstance(cameras, str):
+        return tuple(c.strip() for c in cameras.split(",") if c.strip())
+    return tuple(cameras)
 
 
 def intrinsics_from_fovy(fovy_deg: float, height: int, width: int) -> np.ndarray:

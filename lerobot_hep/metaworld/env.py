@@ -23,15 +23,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from lerobot_hep.pointcloud import camera_names
 from lerobot_hep.metaworld import constants as C
-
-
-def _names(x) -> tuple[str, ...]:
-    if x is None:
-        return ()
-    if isinstance(x, str):
-        return tuple(c.strip() for c in x.split(",") if c.strip())
-    return tuple(x)
 
 
 def check_task(task: str) -> str:
@@ -75,8 +68,8 @@ class HEPMetaWorldEnv(gym.Env):
         self.task = check_task(task)
         self.task_description = C.TASKS[task]
         self.num_points = int(num_points)
-        self.cameras = _names(cameras)
-        self.pixel_cameras = _names(pixel_cameras)
+        self.cameras = camera_names(cameras)
+        self.pixel_cameras = camera_names(pixel_cameras)
         if not self.cameras:
             raise ValueError("hep_metaworld: at least one camera is needed for the point cloud")
         for cam in set(self.cameras) | set(self.pixel_cameras):

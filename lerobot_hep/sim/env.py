@@ -16,18 +16,11 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from lerobot_hep.pointcloud import camera_names
 from lerobot_hep.sim import constants as C
 from lerobot_hep.sim.scene import UR5eScene
 from lerobot_hep.sim.tasks import make_task
 from lerobot_hep.sim.transforms import POSE10_NAMES, from_pose10, pose10
-
-
-def _names(x) -> tuple[str, ...]:
-    if x is None:
-        return ()
-    if isinstance(x, str):
-        return tuple(c.strip() for c in x.split(",") if c.strip())
-    return tuple(x)
 
 
 def action_space() -> spaces.Box:
@@ -77,8 +70,8 @@ class HEPSimEnv(gym.Env):
         self.task = task
         self.task_description = self._task.description
         self.num_points = int(num_points)
-        self.cameras = _names(cameras)
-        self.pixel_cameras = _names(pixel_cameras)
+        self.cameras = camera_names(cameras)
+        self.pixel_cameras = camera_names(pixel_cameras)
         self.image_size = (int(observation_height), int(observation_width))
         self.visualization_size = (int(visualization_height), int(visualization_width))
         self._max_episode_steps = int(episode_length or self._task.max_steps)
