@@ -5,13 +5,18 @@
         --steps 1000 --eval-episodes 50 --seed 0 --out benchmarks/results
     python benchmarks/run_grid.py --report-only --out benchmarks/results
 
+Meta-World tasks (``reach-v3``, ``push-v3``, ...; ``lerobot_hep.metaworld``) run the same way: their demos come
+from Meta-World's scripted policies (``generate --suite metaworld``), HEP uses ``configs/hep_metaworld_cpu.json``,
+the diffusion baseline sees ``observation.images.corner2``, and ``lerobot-eval --env.type=hep_metaworld`` judges by
+Meta-World's success flag with ``MW_EPISODE_LENGTH``-step episodes. Each suite gets its own table and plot.
+
 Generalization rows: ``--object-yaw-range 0,90`` and/or ``--spawn-region X0,Y0,X1,Y1`` restrict where the demos'
 objects are placed; evaluation always uses the task's full range. Such rows carry ``train_range`` (``"full"``
 otherwise) and get their own columns; the one-shot case is ``--demos 1``.
 
 Each finished row is appended to ``<out>/grid.jsonl``; rows already there are skipped, so an interrupted grid is
 resumed by rerunning the same command (the interrupted row is redone from scratch). Demo datasets are cached under
-``<out>/data/<task>_<demos>`` (demo seeds from 0, front camera video stored for the diffusion baseline); evaluation
+``<out>/data/<task>_<demos>`` (demo seeds from 0, the suite's video camera stored for the diffusion baseline); evaluation
 uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same ``--steps``
 and batch size. ``wall_s`` is training + evaluation time (demo generation is cached and excluded).
 Afterwards ``<out>/grid.md`` (Wilson 95 % intervals) and ``<out>/success_vs_demos.png`` are written.
@@ -27,9 +32,19 @@ import time
 from pathlib import Path
 
 from lerobot_hep.commands import console_script, run_stage
+from lerobot_hep.metaworld.constants import TASK_NAMES as METAWORLD_TASKS
+from lerobot_hep.sim.registration import TASK_NAMES as SIM_TASKS
 
 REPO = Path(__file__).resolve().parents[1]
-CPU_PRESET = REPO / "configs" / "hep_cpu.json"
+# Meta-World's own limit is 500 steps (80 Hz); the scripted demos of the grid's tasks take 50-95 steps, so 150 steps
+# leave room for a slower policy while a failed episode costs 150 rather than 500 CPU-rendered steps.
+MW_EPISODE_LENGTH = 150
+# Per suite: the env type lerobot-eval builds, HEP's CPU preset, extra lerobot-eval arguments and the table heading.
+SUITES = {
+    "sim": ("hep_sim", REPO / "configs" / "hep_cpu.json", [], "UR5e suite (`hep_sim`)"),
+    "metaworld": ("hep_metaworld", REPO / "configs" / "hep_metaworld_cpu.json",
+                  [f"--env.episode_length={MW_EPISODE_LENGTH}"], "Meta-World (`hep_metaworld`)"),
+}
 EVAL_SEED0 = 100_000  # demos use seeds 0.. (plus retries of failed ones); far below this
 BATCH_SIZE = 16  # hep_cpu.json's batch size, used for every method
 
@@ -57,6 +72,15 @@ DIFFUSION = ["--policy.type=diffusion", "--policy.down_dims=[64,128,256]", "--po
 METHODS = [*HEP_METHODS, "diffusion"]
 
 
+def suite_of(task: str) -> str:
+    """``"sim"`` for the UR5e suite's tasks, ``"metaworld"`` for the wrapped Meta-World ones."""
+    if task in SIM_TASKS:
+        return "sim"
+    if task in METAWORLD_TASKS:
+        return "metaworld"
+    raise ValueError(f"unknown task {task!r}; UR5e suite: {list(SIM_TASKS)}, Meta-World: {list(METAWORLD_TASKS)}")
+
+
 def train_range(yaw_range: str | None, region: str | None) -> str:
     """Row label of the demos' placement range: ``"full"``, ``"yaw0:90"``, ``"xy0.38:-0.12:0.5:0.12"`` or both."""
     parts = [f"yaw{yaw_range.replace(',', ':')}" if yaw_range else "", f"xy{region.replace(',', ':')}" if region else ""]
@@ -73,8 +97,8 @@ def demos_dataset(out: Path, task: str, demos: int, yaw_range: str | None = None
         data.parent.mkdir(parents=True, exist_ok=True)
         restrict = ([f"--object-yaw-range={yaw_range}"] if yaw_range else []) + \
             ([f"--spawn-region={region}"] if region else [])
-        run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", task, "--episodes", str(demos),
-                   "--root", str(data), "--workers", "2", "--seed", "0", "--video-cameras", "front", *restrict],
+        run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--suite", suite_of(task), "--task", task,
+                   "--episodes", str(demos), "--root", str(data), "--workers", "2", "--seed", "0", *restrict],
                   out / "data" / f"{name}.log")
         marker.touch()
     return data
@@ -88,14 +112,15 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     shutil.rmtree(row_dir, ignore_errors=True)  # leftovers of an interrupted attempt
     row_dir.mkdir(parents=True)
     start = time.time()
-    base = DIFFUSION if method == "diffusion" else [f"--config_path={CPU_PRESET}", *HEP_METHODS[method]]
+    env_type, preset, eval_args, _ = SUITES[suite_of(task)]
+    base = DIFFUSION if method == "diffusion" else [f"--config_path={preset}", *HEP_METHODS[method]]
     checkpoint = row_dir / "train" / "checkpoints" / "last" / "pretrained_model"
     run_stage([console_script("lerobot-train"), *base, f"--dataset.repo_id=local/{task}_{demos}",
                f"--dataset.root={data}", f"--output_dir={row_dir / 'train'}", f"--job_name={method}_{task}_{demos}",
                f"--steps={steps}", f"--save_freq={steps}", f"--log_freq={max(1, min(50, steps // 10))}",
                f"--seed={seed}", "--wandb.enable=false"], row_dir / "train.log")
-    run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=hep_sim",
-               f"--env.task={task}", f"--eval.n_episodes={episodes}", f"--eval.batch_size={min(2, episodes)}",
+    run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
+               f"--env.task={task}", *eval_args, f"--eval.n_episodes={episodes}", f"--eval.batch_size={min(2, episodes)}",
                f"--seed={EVAL_SEED0 + 1000 * seed}", f"--output_dir={row_dir / 'eval'}", "--policy.device=cpu"],
               row_dir / "eval.log")
     overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]
@@ -113,35 +138,54 @@ def load_rows(path: Path) -> list[dict]:
     return [json.loads(s) for s in path.read_text().splitlines() if s.strip()] if path.exists() else []
 
 
-def report(out: Path, rows: list[dict]) -> None:
-    """``grid.md``: success [Wilson 95 % CI] per method x (task, demos), plus the mean over tasks per demo count."""
-    from lerobot_hep.viz.plots import aggregate_success, plot_success_vs_demos
+def _success_table(rows: list[dict]) -> list[str]:
+    """Markdown table: success [Wilson 95 % CI] per method x (task, demos), plus the mean over tasks per demo count
+    (only where the method has every task, so the means stay comparable)."""
+    from lerobot_hep.viz.plots import aggregate_success
 
-    if not rows:
-        print("no rows yet: nothing to report")
-        return
-    restricted = [r for r in rows if r.get("train_range", "full") != "full"]
-    rows = [r for r in rows if r.get("train_range", "full") == "full"]
     agg = aggregate_success(rows)
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
     demos = sorted({int(r["demos"]) for r in rows})
     cols = [(t, d) for t in tasks for d in demos]
-    lines = ["# Benchmark grid", "", "Success rate [Wilson 95 % CI]; pooled over seeds when several. "
-             f"Seeds: {sorted({r['seed'] for r in rows})}; episodes per row: "
-             f"{sorted({r['episodes'] for r in rows})}; train steps: {sorted({r['train_steps'] for r in rows})}.", "",
-             "| method | " + " | ".join(f"{t} @{d}" for t, d in cols) + " | " +
+    lines = ["| method | " + " | ".join(f"{t} @{d}" for t, d in cols) + " | " +
              " | ".join(f"mean @{d}" for d in demos) + " |", "|---" * (1 + len(cols) + len(demos)) + "|"]
     for m in methods:
         cells = []
         for t, d in cols:
             a = agg.get((t, m, d))
             cells.append(f"{a['success']:.2f} [{a['ci_low']:.2f}, {a['ci_high']:.2f}]" if a else "–")
-        for d in demos:  # mean only over complete columns, so methods stay comparable
+        for d in demos:
             vals = [agg[(t, m, d)]["success"] for t in tasks if (t, m, d) in agg]
             cells.append(f"{sum(vals) / len(vals):.2f}" if len(vals) == len(tasks) else "–")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def report(out: Path, rows: list[dict]) -> None:
+    """``grid.md``: one success table per suite, then the generalization rows; one success-vs-demos plot per suite
+    (``success_vs_demos.png`` for the UR5e suite, ``success_vs_demos_<suite>.png`` otherwise)."""
+    from lerobot_hep.viz.plots import aggregate_success, plot_success_vs_demos
+
+    if not rows:
+        print("no rows yet: nothing to report")
+        return
+    restricted = [r for r in rows if r.get("train_range", "full") != "full"]
+    full = [r for r in rows if r.get("train_range", "full") == "full"]
+    lines = ["# Benchmark grid", "", "Success rate [Wilson 95 % CI]; pooled over seeds when several. "
+             f"Seeds: {sorted({r['seed'] for r in rows})}; episodes per row: "
+             f"{sorted({r['episodes'] for r in rows})}; train steps: {sorted({r['train_steps'] for r in rows})}."]
+    plots = []
+    for suite, (*_, heading) in SUITES.items():
+        suite_rows = [r for r in full if suite_of(r["task"]) == suite]
+        if not suite_rows:
+            continue
+        lines += ["", f"## {heading}", "", *_success_table(suite_rows)]
+        png = out / ("success_vs_demos.png" if suite == "sim" else f"success_vs_demos_{suite}.png")
+        plot_success_vs_demos(suite_rows, png, methods=[m for m in METHODS if any(r["method"] == m for r in suite_rows)])
+        plots.append(png)
     if restricted:
+        agg = aggregate_success(full)
         lines += ["", "## Generalization: demos from a restricted placement range, evaluation on the full range", "",
                   "| task | train range | demos | method | success [95 % CI] | same demos count, full range |",
                   "|---|---|---|---|---|---|"]
@@ -149,13 +193,10 @@ def report(out: Path, rows: list[dict]) -> None:
             ref = agg.get((r["task"], r["method"], int(r["demos"])))
             lines.append(f"| {r['task']} | {r['train_range']} | {r['demos']} | {r['method']} | {r['success']:.2f} "
                          f"[{r['ci_low']:.2f}, {r['ci_high']:.2f}] | {f'{ref['success']:.2f}' if ref else '–'} |")
-    wall = sum(float(r["wall_s"]) for r in rows + restricted)
-    lines += ["", f"{len(rows) + len(restricted)} rows, total train+eval wall time {wall / 60:.1f} min. "
-              "Rows: `grid.jsonl`."]
+    wall = sum(float(r["wall_s"]) for r in rows)
+    lines += ["", f"{len(rows)} rows, total train+eval wall time {wall / 60:.1f} min. Rows: `grid.jsonl`."]
     (out / "grid.md").write_text("\n".join(lines) + "\n")
-    if rows:
-        plot_success_vs_demos(rows, out / "success_vs_demos.png", methods=methods)
-    print(f"wrote {out / 'grid.md'} and {out / 'success_vs_demos.png'}")
+    print(f"wrote {out / 'grid.md'}" + "".join(f" and {png}" for png in plots))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -171,7 +212,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--spawn-region", default=None, metavar="X0,Y0,X1,Y1",
                    help="demos' object region in metres (generalization rows; evaluation uses the full range)")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
-    p.add_argument("--report-only", action="store_true", help="only rewrite grid.md and the plot")
+    p.add_argument("--report-only", action="store_true", help="only rewrite grid.md and the plots")
     args = p.parse_args(argv)
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -179,11 +220,18 @@ def main(argv: list[str] | None = None) -> None:
     methods = args.methods.split(",")
     if unknown := [m for m in methods if m not in METHODS]:
         raise SystemExit(f"unknown methods {unknown}; known: {METHODS}")
+    tasks = args.tasks.split(",")
+    try:
+        suites = {suite_of(t) for t in tasks}
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+    if (args.object_yaw_range or args.spawn_region) and "metaworld" in suites:
+        raise SystemExit("--object-yaw-range / --spawn-region restrict the UR5e suite's tasks, not Meta-World's")
     if not args.report_only:
         setting = train_range(args.object_yaw_range, args.spawn_region)
         done = {(r["task"], r["method"], int(r["demos"]), int(r["seed"])) for r in load_rows(grid)
                 if r.get("train_range", "full") == setting}
-        todo = [(t, int(d), m, int(s)) for t in args.tasks.split(",") for d in args.demos.split(",")
+        todo = [(t, int(d), m, int(s)) for t in tasks for d in args.demos.split(",")
                 for m in methods for s in args.seeds.split(",")]
         start = time.time()
         for i, (t, d, m, s) in enumerate(todo, 1):

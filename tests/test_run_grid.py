@@ -25,16 +25,31 @@ def test_train_range_labels():
 
 
 def test_report_tables_means_and_generalization(tmp_path):
-    rows = [row("a", "hep", 10, 0.8), row("b", "hep", 10, 0.6), row("a", "diffusion", 10, 0.2),
-            row("a", "hep", 10, 0.5, "yaw0:90"), {k: v for k, v in row("b", "diffusion", 10, 0.4).items()
-                                                   if k != "train_range"}]  # rows from before train_range
+    rows = [row("reach_target", "hep", 10, 0.8), row("pick_lift", "hep", 10, 0.6),
+            row("reach_target", "diffusion", 10, 0.2), row("reach_target", "hep", 10, 0.5, "yaw0:90"),
+            {k: v for k, v in row("pick_lift", "diffusion", 10, 0.4).items() if k != "train_range"},  # old rows
+            row("push-v3", "hep", 10, 0.9), row("push-v3", "diffusion", 10, 0.1)]
     run_grid.report(tmp_path, rows)
     md = (tmp_path / "grid.md").read_text()
-    hep = next(line for line in md.splitlines() if line.startswith("| hep |"))
-    assert "0.80 [0.70, 0.90]" in hep and hep.rstrip(" |").endswith("0.70")  # mean over both tasks
-    diffusion = next(line for line in md.splitlines() if line.startswith("| diffusion |"))
+    ur5e, rest = md.split("## UR5e suite")[1].split("## Meta-World")
+    metaworld, general = rest.split("## Generalization")
+    hep = next(line for line in ur5e.splitlines() if line.startswith("| hep |"))
+    assert "0.80 [0.70, 0.90]" in hep and hep.rstrip(" |").endswith("0.70")  # mean over the suite's two tasks
+    diffusion = next(line for line in ur5e.splitlines() if line.startswith("| diffusion |"))
     assert diffusion.rstrip(" |").endswith("0.30")
-    general = md.split("## Generalization")[1]
-    assert "| a | yaw0:90 | 10 | hep | 0.50 [0.40, 0.60] | 0.80 |" in general
-    assert "5 rows" in md
+    assert "push-v3" not in ur5e and "reach_target" not in metaworld  # each suite has its own table and mean
+    assert next(line for line in metaworld.splitlines() if line.startswith("| hep |")).rstrip(" |").endswith("0.90")
+    assert "| reach_target | yaw0:90 | 10 | hep | 0.50 [0.40, 0.60] | 0.80 |" in general
+    assert "7 rows" in md
     assert (tmp_path / "success_vs_demos.png").stat().st_size > 0
+    assert (tmp_path / "success_vs_demos_metaworld.png").stat().st_size > 0
+
+
+def test_suite_of_tasks_and_refusals(tmp_path):
+    assert run_grid.suite_of("slide_block") == "sim" and run_grid.suite_of("drawer-open-v3") == "metaworld"
+    with pytest.raises(ValueError, match="unknown task 'reach'"):
+        run_grid.suite_of("reach")
+    with pytest.raises(SystemExit, match="unknown task"):
+        run_grid.main(["--tasks", "reach_target,nope", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="not Meta-World's"):
+        run_grid.main(["--tasks", "push-v3", "--object-yaw-range", "0,90", "--out", str(tmp_path)])

@@ -1,0 +1,72 @@
+"""Run a trained HEP in the MuJoCo UR5e suite with a plain gymnasium loop, and check its rotation symmetry.
+
+    python examples/3_evaluate_hep.py --policy outputs/examples/hep --task pick_lift --episodes 5
+
+``--policy`` is a folder written by ``2_train_hep.py`` or a lerobot-train checkpoint's ``pretrained_model``. Each
+step: env observation -> LeRobot's ``preprocess_observation`` -> HEP's preprocessor (workspace crop, point
+sampling, normalization) -> ``select_action`` (a new action chunk whenever the queue is empty) -> postprocessor ->
+``env.step``. ``lerobot-eval --env.type=hep_sim`` runs the same loop over vectorized envs, with videos.
+
+Before the rollouts, the high level's keypose ``t_high`` is predicted for the first observation and for the same
+cloud rotated by 90 degrees about the workspace's vertical centre axis: HEP is SO(2)-equivariant (C4 in the CPU
+preset), so the second keypose is the first one rotated, up to float rounding.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import torch
+from lerobot.envs.utils import preprocess_observation
+from lerobot.policies.factory import make_pre_post_processors
+
+import lerobot_hep  # noqa: F401  (registers the gymnasium ids hep_sim/<task>-v0 and --policy.type=hep)
+from lerobot_hep.policy.geometry import rotate_points_z
+from lerobot_hep.policy.modeling_hep import HEPPolicy
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--policy", type=Path, default=Path("outputs/examples/hep"))
+    parser.add_argument("--task", default="pick_lift")
+    parser.add_argument("--episodes", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (demos use seeds from 0)")
+    args = parser.parse_args(argv)
+
+    policy = HEPPolicy.from_pretrained(args.policy).eval()
+    preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(args.policy))
+    env = gym.make(f"hep_sim/{args.task}-v0", num_points=policy.config.num_points, pixel_cameras="")
+
+    # The symmetry check, on the first observation.
+    observation, _ = env.reset(seed=args.seed)
+    batch = preprocessor(preprocess_observation({k: v[None] for k, v in observation.items()}))
+    cloud = batch["observation.point_cloud"]
+    centre = (torch.tensor(policy.config.workspace_min) + torch.tensor(policy.config.workspace_max)) / 2
+    keypose = policy.predict_keypose({"observation.point_cloud": cloud})[0]
+    rotated = policy.predict_keypose({"observation.point_cloud": rotate_points_z(cloud, math.pi / 2, centre)})[0]
+    expected = rotate_points_z(keypose[None], math.pi / 2, centre)[0]
+    print(f"t_high {keypose.tolist()}; of the scene rotated by 90 deg: {rotated.tolist()} "
+          f"(rotated t_high differs by {1000 * (rotated - expected).norm():.3f} mm)")
+
+    successes = []
+    for episode in range(args.episodes):
+        observation, _ = env.reset(seed=args.seed + episode)
+        policy.reset()
+        done, steps, info = False, 0, {}
+        while not done:
+            batch = preprocessor(preprocess_observation({k: v[None] for k, v in observation.items()}))
+            action = postprocessor(policy.select_action(batch))
+            observation, _, terminated, truncated, info = env.step(action[0].numpy())
+            done, steps = terminated or truncated, steps + 1
+        successes.append(bool(info["is_success"]))
+        print(f"episode {episode} (seed {args.seed + episode}): {'success' if successes[-1] else 'failure'} "
+              f"after {steps} steps")
+    env.close()
+    print(f"success rate on {args.task}: {sum(successes)}/{len(successes)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,35 @@
+"""The worked examples in examples/ run end to end at a tiny size (demos -> training in Python -> gym rollout)."""
+
+import importlib.util
+import re
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("mujoco")
+EXAMPLES = Path(__file__).parents[1] / "examples"
+
+
+def example(name):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_examples_generate_train_and_evaluate(tmp_path, capsys):
+    demos, hep = tmp_path / "demos", tmp_path / "hep"
+    example("1_generate_demos").main(["--task", "reach_target", "--episodes", "2", "--num-points", "256",
+                                      "--root", str(demos)])
+    out = capsys.readouterr().out
+    assert "2 episodes" in out and "observation.point_cloud: float32 (256, 6)" in out
+    assert re.search(r"episode 0: keyframes at steps \[\d+", out)
+
+    example("2_train_hep").main(["--root", str(demos), "--steps", "2", "--batch-size", "4", "--output", str(hep)])
+    assert {"config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"} <= {
+        p.name for p in hep.iterdir()}
+
+    example("3_evaluate_hep").main(["--policy", str(hep), "--task", "reach_target", "--episodes", "1"])
+    out = capsys.readouterr().out
+    assert float(re.search(r"differs by ([0-9.]+) mm", out).group(1)) < 0.01  # C4-equivariant keypose
+    assert re.search(r"success rate on reach_target: [01]/1", out)
