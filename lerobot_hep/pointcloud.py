@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 __all__ = [
+    "OBS_POINT_CLOUD",
     "camera_names",
     "RGBDFrame",
     "add_depth_noise",
@@ -30,6 +31,8 @@ __all__ = [
     "project_points",
     "sample_points",
 ]
+
+OBS_POINT_CLOUD = "observation.point_cloud"  # the LeRobot feature / batch key of a cloud (next to OBS_STATE)
 
 
 def _t(x, dtype=torch.float32) -> Tensor:

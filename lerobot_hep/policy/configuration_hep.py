@@ -15,10 +15,10 @@ from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from ..pointcloud import OBS_POINT_CLOUD
 from .geometry import POSE_LAYOUTS, PoseLayout
 from .keyframes import KeyframeRule
 
-POINT_CLOUD_KEY = "observation.point_cloud"
 CONTROL_MODES = ("open_loop", "closed_loop")
 
 
@@ -190,14 +190,14 @@ class HEPConfig(PreTrainedConfig):
     def validate_features(self) -> None:
         """Check the three features HEP needs, naming the one that is missing or ill-shaped."""
         dim = self.layout.dim
-        cloud = self.input_features.get(POINT_CLOUD_KEY)
+        cloud = self.input_features.get(OBS_POINT_CLOUD)
         if cloud is None:
             raise ValueError(
-                f"HEP needs a point-cloud input feature '{POINT_CLOUD_KEY}' of shape (N, 6); "
+                f"HEP needs a point-cloud input feature '{OBS_POINT_CLOUD}' of shape (N, 6); "
                 f"got inputs {sorted(self.input_features)}"
             )
         if len(cloud.shape) != 2 or cloud.shape[1] != 6:
-            raise ValueError(f"'{POINT_CLOUD_KEY}' must have shape (N, 6) [xyz, rgb], got {tuple(cloud.shape)}")
+            raise ValueError(f"'{OBS_POINT_CLOUD}' must have shape (N, 6) [xyz, rgb], got {tuple(cloud.shape)}")
         state = self.input_features.get(OBS_STATE)
         if state is None or state.type is not FeatureType.STATE:
             raise ValueError(f"HEP needs '{OBS_STATE}' (end-effector pose, layout {self.action_layout}) as an input")

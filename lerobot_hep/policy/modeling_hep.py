@@ -22,7 +22,8 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from .configuration_hep import POINT_CLOUD_KEY, HEPConfig
+from ..pointcloud import OBS_POINT_CLOUD
+from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
 from .frame_transfer import frame_transfer, inverse_frame_transfer
 from .keyframes import KeyframeTable
@@ -80,7 +81,7 @@ class HEPPolicy(PreTrainedPolicy):
         if "index" not in batch:
             raise ValueError("HEP's training targets need the dataset's 'index' column in the batch")
         table, c = self._keyframe_table(), self.config
-        index, device = batch["index"], batch[POINT_CLOUD_KEY].device
+        index, device = batch["index"], batch[OBS_POINT_CLOUD].device
         if c.control_mode == "open_loop":
             actions = table.open_loop_actions(index, c.horizon)
         else:
@@ -88,7 +89,7 @@ class HEPPolicy(PreTrainedPolicy):
         states = self._normalize(table.state_history(index, c.n_state_history), OBS_STATE).to(device)
         actions = self._normalize(actions, ACTION).to(device)
         keypose = table.keypose(index).to(device)  # xyz is not rescaled by the normalizer (metric frames)
-        loss_high, loss_low, keypose_error = self.model.compute_loss(batch[POINT_CLOUD_KEY], states, actions, keypose)
+        loss_high, loss_low, keypose_error = self.model.compute_loss(batch[OBS_POINT_CLOUD], states, actions, keypose)
         loss = c.high_level_loss_weight * loss_high + loss_low
         return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), "keypose_error_m": keypose_error}
 
@@ -101,7 +102,7 @@ class HEPPolicy(PreTrainedPolicy):
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         states = self._states(batch)
-        actions, _ = self.model.generate(batch[POINT_CLOUD_KEY], states, noise=noise)
+        actions, _ = self.model.generate(batch[OBS_POINT_CLOUD], states, noise=noise)
         return actions[:, : self.config.n_action_steps]
 
     @torch.no_grad()
@@ -115,12 +116,12 @@ class HEPPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_keypose(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, 3)`` high-level keypose ``t_high`` in the robot-base frame (metres)."""
-        return self.model.keypose(self.model.keypose_logits(batch[POINT_CLOUD_KEY]))
+        return self.model.keypose(self.model.keypose_logits(batch[OBS_POINT_CLOUD]))
 
     @torch.no_grad()
     def keypose_heatmap(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, G, G, G)`` keypose probabilities over the workspace grid, indexed (x, y, z) (for visualization)."""
-        logits = self.model.keypose_logits(batch[POINT_CLOUD_KEY])
+        logits = self.model.keypose_logits(batch[OBS_POINT_CLOUD])
         return logits.flatten(1).softmax(-1).reshape(logits.shape)
 
     # --- helpers -----------------------------------------------------------------------------------------------------

@@ -28,8 +28,9 @@ from lerobot.processor import (
 )
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from ..pointcloud import crop_to_workspace, sample_points
-from .configuration_hep import POINT_CLOUD_KEY, HEPConfig
+from ..pointcloud import OBS_POINT_CLOUD, crop_to_workspace, sample_points
+
+from .configuration_hep import HEPConfig
 
 
 @ProcessorStepRegistry.register(name="hep_point_cloud_processor")
@@ -47,7 +48,7 @@ class HEPPointCloudProcessorStep(ObservationProcessorStep):
     workspace_min: tuple[float, float, float]
     workspace_max: tuple[float, float, float]
     num_points: int
-    key: str = POINT_CLOUD_KEY
+    key: str = OBS_POINT_CLOUD
 
     def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
         if self.key not in observation:

@@ -25,8 +25,7 @@ from lerobot.utils.process import ProcessSignalHandler
 from lerobot.utils.utils import init_logging
 
 import lerobot_hep.real  # noqa: F401  (registers ur5e / spacemouse until lerobot_hep imports it itself)
-
-POINT_CLOUD_KEY = "observation.point_cloud"
+from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 
 
 def add_point_cloud_input(ctx) -> None:
@@ -36,13 +35,13 @@ def add_point_cloud_input(ctx) -> None:
     if n <= 0:
         raise ValueError("set --robot.point_cloud_points=N (and --robot.calibration_path) so the robot fuses a cloud")
     # build_dataset_frame copies "image" features by key: this entry makes it pass the cloud through untouched
-    ctx.data.dataset_features[POINT_CLOUD_KEY] = {"dtype": "image", "shape": (n, 6), "names": None}
+    ctx.data.dataset_features[OBS_POINT_CLOUD] = {"dtype": "image", "shape": (n, 6), "names": None}
     inner = ctx.processors.robot_observation_processor
     ctx.hep_clouds_forwarded = 0
 
     def with_cloud(obs):
         out = inner(obs)
-        out[POINT_CLOUD_KEY] = obs["point_cloud"]
+        out[OBS_POINT_CLOUD] = obs["point_cloud"]
         ctx.hep_clouds_forwarded += 1
         return out
 

@@ -19,14 +19,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from lerobot.utils.constants import OBS_IMAGES
 
+from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.sim.constants import WORKSPACE_MAX, WORKSPACE_MIN
 
 from .calibration import Calibration, load_calibration
 
 logger = logging.getLogger(__name__)
-POINT_CLOUD_KEY = "observation.point_cloud"
-IMG = "observation.images."
+IMG = f"{OBS_IMAGES}."
 
 
 def rgbd_cameras(features: dict) -> list[str]:
@@ -72,7 +73,7 @@ def convert(src: str | Path, dst: str | Path, calibration: str | Path | Calibrat
     for name in cameras:
         calib.by_name(name)  # fail before any work when a camera is not calibrated
     out_feats = {
-        POINT_CLOUD_KEY: {"dtype": "float32", "shape": (num_points, 6), "names": None},
+        OBS_POINT_CLOUD: {"dtype": "float32", "shape": (num_points, 6), "names": None},
         "observation.state": dict(feats["observation.state"]),
         "action": dict(feats["action"]),
     }
@@ -92,7 +93,7 @@ def convert(src: str | Path, dst: str | Path, calibration: str | Path | Calibrat
                 dst_ds.save_episode()
             current = ep
             frame = {
-                POINT_CLOUD_KEY: frame_point_cloud(item, cameras, calib, num_points, bounds_min, bounds_max, gen,
+                OBS_POINT_CLOUD: frame_point_cloud(item, cameras, calib, num_points, bounds_min, bounds_max, gen,
                                                    min_depth, max_depth),
                 "observation.state": item["observation.state"].numpy(),
                 "action": item["action"].numpy(),

@@ -31,8 +31,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from lerobot_hep.metaworld import constants as MW
+from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.sim.registration import TASK_NAMES
 
 _ENV = None  # one env per worker process
@@ -62,13 +64,13 @@ def dataset_features(num_points: int, image_size: tuple[int, int], video_cameras
     state_names = list(state_names or POSE10_NAMES)
     action_names = list(action_names or state_names)
     feats = {
-        "observation.point_cloud": {"dtype": "float32", "shape": (num_points, 6), "names": None},
-        "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": state_names},
-        "action": {"dtype": "float32", "shape": (len(action_names),), "names": action_names},
+        OBS_POINT_CLOUD: {"dtype": "float32", "shape": (num_points, 6), "names": None},
+        OBS_STATE: {"dtype": "float32", "shape": (len(state_names),), "names": state_names},
+        ACTION: {"dtype": "float32", "shape": (len(action_names),), "names": action_names},
         "episode_seed": {"dtype": "int64", "shape": (1,), "names": None},
     }
     for cam in video_cameras:
-        feats[f"observation.images.{cam}"] = {
+        feats[f"{OBS_IMAGES}.{cam}"] = {
             "dtype": "video", "shape": (*image_size, 3), "names": ["height", "width", "channels"]
         }
     return feats
@@ -203,14 +205,14 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
                     description = cls.describe(task)
                 for t in range(len(ep)):
                     frame = {
-                        "observation.point_cloud": ep.point_cloud[t],
-                        "observation.state": ep.state[t],
-                        "action": ep.action[t],
+                        OBS_POINT_CLOUD: ep.point_cloud[t],
+                        OBS_STATE: ep.state[t],
+                        ACTION: ep.action[t],
                         "episode_seed": np.array([ep.seed], dtype=np.int64),
                         "task": description,
                     }
                     for cam in vcams:
-                        frame[f"observation.images.{cam}"] = ep.images[cam][t]
+                        frame[f"{OBS_IMAGES}.{cam}"] = ep.images[cam][t]
                     ds.add_frame(frame)
                 ds.save_episode()
                 kept.append({"episode_index": len(kept), "seed": ep.seed, "length": len(ep),

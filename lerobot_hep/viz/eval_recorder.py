@@ -30,11 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from lerobot.utils.constants import OBS_IMAGES, OBS_STATE
+
+from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.viz import rerun_log as rl
 
-POINT_CLOUD_KEY = "observation.point_cloud"
-STATE_KEY = "observation.state"
-IMAGE_PREFIX = "observation.images."
+IMAGE_PREFIX = f"{OBS_IMAGES}."
 _WRAPPED = ("reset", "select_action", "predict_action_chunk")
 
 
@@ -142,11 +143,11 @@ class PolicyRecorder:
             rl.set_frame(self.rec, self.frame, episode=self.episode, step=self.step)
         if self.step == 0 and self.episode > 0 and self.log_observations:
             rl.clear(self.rec, "world/keyframes")
-        state = self._row(batch[STATE_KEY][:, -1] if batch[STATE_KEY].dim() == 3 else batch[STATE_KEY])
+        state = self._row(batch[OBS_STATE][:, -1] if batch[OBS_STATE].dim() == 3 else batch[OBS_STATE])
         self._states.append(state)
         if self.log_observations:
             images = {k[len(IMAGE_PREFIX):]: self._row(v) for k, v in batch.items() if k.startswith(IMAGE_PREFIX)}
-            rl.log_observation(self.rec, cloud=self._row(batch[POINT_CLOUD_KEY]), state=state, images=images,
+            rl.log_observation(self.rec, cloud=self._row(batch[OBS_POINT_CLOUD]), state=state, images=images,
                                path=np.stack(self._states)[:, :3])
         action = self._originals["select_action"](batch, *args, **kwargs)
         executed = self._row(self._post(action))
