@@ -28,6 +28,11 @@ from lerobot_hep.policy.geometry import rotate_points_z
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 
 
+def policy_input(preprocessor, observation: dict) -> dict:
+    """One env observation (numpy, no batch axis) -> HEP's normalized batch of one."""
+    return preprocessor(preprocess_observation({k: v[None] for k, v in observation.items()}))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", type=Path, default=Path("outputs/examples/hep"))
@@ -42,8 +47,7 @@ def main(argv: list[str] | None = None) -> None:
 
     # The symmetry check, on the first observation.
     observation, _ = env.reset(seed=args.seed)
-    batch = preprocessor(preprocess_observation({k: v[None] for k, v in observation.items()}))
-    cloud = batch["observation.point_cloud"]
+    cloud = policy_input(preprocessor, observation)["observation.point_cloud"]
     centre = (torch.tensor(policy.config.workspace_min) + torch.tensor(policy.config.workspace_max)) / 2
     keypose = policy.predict_keypose({"observation.point_cloud": cloud})[0]
     rotated = policy.predict_keypose({"observation.point_cloud": rotate_points_z(cloud, math.pi / 2, centre)})[0]
@@ -57,8 +61,7 @@ def main(argv: list[str] | None = None) -> None:
         policy.reset()
         done, steps, info = False, 0, {}
         while not done:
-            batch = preprocessor(preprocess_observation({k: v[None] for k, v in observation.items()}))
-            action = postprocessor(policy.select_action(batch))
+            action = postprocessor(policy.select_action(policy_input(preprocessor, observation)))
             observation, _, terminated, truncated, info = env.step(action[0].numpy())
             done, steps = terminated or truncated, steps + 1
         successes.append(bool(info["is_success"]))
