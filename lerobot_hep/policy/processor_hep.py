@@ -29,7 +29,6 @@ from lerobot.processor import (
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from ..pointcloud import OBS_POINT_CLOUD, crop_to_workspace, sample_points
-
 from .configuration_hep import HEPConfig
 
 
