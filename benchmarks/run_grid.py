@@ -48,14 +48,14 @@ SUITES = {
 EVAL_SEED0 = 100_000  # demos use seeds 0.. (plus retries of failed ones); far below this
 BATCH_SIZE = 16  # hep_cpu.json's batch size, used for every method
 
-# HEP variants: overrides on top of configs/hep_cpu.json.
+# HEP variants: overrides on top of configs/hep_cpu.json; the ablations in the paper's order (best first).
 HEP_METHODS = {
     "hep": [],
     "hep_open_loop": ["--policy.control_mode=open_loop"],
     "hep_closed_loop": ["--policy.control_mode=closed_loop"],
-    "hep_no_equi": ["--policy.use_equivariance=false"],
-    "hep_no_ft": ["--policy.use_frame_transfer=false"],
     "hep_no_stacked_voxel": ["--policy.use_stacked_voxels=false"],
+    "hep_no_ft": ["--policy.use_frame_transfer=false"],
+    "hep_no_equi": ["--policy.use_equivariance=false"],
     "hep_no_equi_no_ft": ["--policy.use_equivariance=false", "--policy.use_frame_transfer=false"],
 }
 # LeRobot's diffusion policy (observation.state + observation.images.front), smaller than its default for CPU:
@@ -164,8 +164,9 @@ def _success_table(rows: list[dict]) -> list[str]:
 
 def report(out: Path, rows: list[dict]) -> None:
     """``grid.md``: one success table per suite, then the generalization rows; one success-vs-demos plot per suite
-    (``success_vs_demos.png`` for the UR5e suite, ``success_vs_demos_<suite>.png`` otherwise)."""
-    from lerobot_hep.viz.plots import aggregate_success, plot_success_vs_demos
+    and one of success per method (``success_vs_demos.png``, ``success_by_method.png`` for the UR5e suite,
+    ``..._<suite>.png`` otherwise)."""
+    from lerobot_hep.viz.plots import aggregate_success, plot_success_by_method, plot_success_vs_demos
 
     if not rows:
         print("no rows yet: nothing to report")
@@ -181,9 +182,10 @@ def report(out: Path, rows: list[dict]) -> None:
         if not suite_rows:
             continue
         lines += ["", f"## {heading}", "", *_success_table(suite_rows)]
-        png = out / ("success_vs_demos.png" if suite == "sim" else f"success_vs_demos_{suite}.png")
-        plot_success_vs_demos(suite_rows, png, methods=[m for m in METHODS if any(r["method"] == m for r in suite_rows)])
-        plots.append(png)
+        methods = [m for m in METHODS if any(r["method"] == m for r in suite_rows)]
+        suffix = "" if suite == "sim" else f"_{suite}"
+        plots += [plot_success_vs_demos(suite_rows, out / f"success_vs_demos{suffix}.png", methods=methods),
+                  plot_success_by_method(suite_rows, out / f"success_by_method{suffix}.png", methods=methods)]
     if restricted:
         agg = aggregate_success(full)
         lines += ["", "## Generalization: demos from a restricted placement range, evaluation on the full range", "",

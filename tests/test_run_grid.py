@@ -43,6 +43,7 @@ def test_report_tables_means_and_generalization(tmp_path):
     assert "7 rows" in md
     assert (tmp_path / "success_vs_demos.png").stat().st_size > 0
     assert (tmp_path / "success_vs_demos_metaworld.png").stat().st_size > 0
+    assert (tmp_path / "success_by_method.png").stat().st_size > 0
 
 
 def test_suite_of_tasks_and_refusals(tmp_path):

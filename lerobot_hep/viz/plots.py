@@ -274,3 +274,48 @@ def plot_success_vs_demos(rows: Sequence[dict], out_png: str | Path, title: str 
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     return out
+
+
+def plot_success_by_method(rows: Sequence[dict], out_png: str | Path, title: str | None = None,
+                           methods: Sequence[str] | None = None) -> Path:
+    """Success rate per method as horizontal bars with their intervals: one panel per (task, demos) (the ablation
+    view; :func:`plot_success_vs_demos` is the demo-count view).
+
+    Args:
+        rows: as for :func:`plot_success_vs_demos`.
+        methods: order (and subset) of the bars, top to bottom; default: order of first appearance.
+    """
+    agg = aggregate_success(rows)
+    if not agg:
+        raise ValueError("no rows to plot")
+    tasks = list(dict.fromkeys(k[0] for k in agg))
+    panels = [(t, d) for t in tasks for d in sorted({k[2] for k in agg}) if any(k[::2] == (t, d) for k in agg)]
+    methods = list(methods or dict.fromkeys(k[1] for k in agg))
+    ncols = min(4, len(panels))
+    nrows = math.ceil(len(panels) / ncols)
+    fig, axes = _figure(nrows, ncols, size=(3.6, 0.5 + 0.38 * len(methods)))
+    for p, (task, demos) in enumerate(panels):
+        ax = axes[p // ncols, p % ncols]
+        ys = range(len(methods))
+        vals = [agg.get((task, m, demos)) for m in methods]
+        succ = [a["success"] if a else 0.0 for a in vals]
+        err = [[max(0.0, a["success"] - a["ci_low"]) if a else 0.0 for a in vals],
+               [max(0.0, a["ci_high"] - a["success"]) if a else 0.0 for a in vals]]
+        colours = ["black" if m == "diffusion" else "tab:blue" if m == "hep" else "tab:gray" for m in methods]
+        ax.barh(ys, succ, xerr=err, color=colours, alpha=0.85, capsize=3)
+        for y, a in zip(ys, vals, strict=True):
+            ax.text(0.98, y, f"{a['success']:.2f}" if a else "–", va="center", ha="right", fontsize=8)
+        ax.set_yticks(list(ys), methods if p % ncols == 0 else [""] * len(methods))
+        ax.invert_yaxis()
+        ax.set_xlim(0, 1)
+        ax.set_xlabel("success rate")
+        ax.set_title(f"{task} @{demos} demos", fontsize=10)
+        ax.grid(True, axis="x", alpha=0.3)
+    for q in range(len(panels), nrows * ncols):
+        axes[q // ncols, q % ncols].set_visible(False)
+    if title:
+        fig.suptitle(title)
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    return out

@@ -103,3 +103,15 @@ def test_plot_success_vs_demos(tmp_path):
     assert w > h  # 3 task panels + the mean panel on a 3-column grid
     with pytest.raises(ValueError):
         plots.plot_success_vs_demos([], tmp_path / "empty.png")
+
+
+def test_plot_success_by_method(tmp_path):
+    rows = [{"task": t, "method": m, "demos": 10, "success": s, "episodes": 50}
+            for t in ("reach_target", "pick_lift") for m, s in (("hep", 0.6), ("hep_no_ft", 0.2), ("diffusion", 0.1))]
+    rows = rows[:-1]  # no diffusion row on pick_lift: its bar is left empty, marked "–"
+    png = plots.plot_success_by_method(rows, tmp_path / "bars.png", methods=["hep", "hep_no_ft", "diffusion"])
+    assert png.stat().st_size > 10_000
+    h, w, _ = png_shape(png)
+    assert w > h  # two panels side by side
+    with pytest.raises(ValueError):
+        plots.plot_success_by_method([], tmp_path / "empty.png")
