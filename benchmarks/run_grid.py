@@ -147,7 +147,8 @@ def _success_table(rows: list[dict]) -> list[str]:
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
     demos = sorted({int(r["demos"]) for r in rows})
-    cols = [(t, d) for t in tasks for d in demos]
+    present = {(r["task"], int(r["demos"])) for r in rows}
+    cols = [(t, d) for t in tasks for d in demos if (t, d) in present]  # no all-empty columns
     lines = ["| method | " + " | ".join(f"{t} @{d}" for t, d in cols) + " | " +
              " | ".join(f"mean @{d}" for d in demos) + " |", "|---" * (1 + len(cols) + len(demos)) + "|"]
     for m in methods:

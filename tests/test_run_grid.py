@@ -46,6 +46,13 @@ def test_report_tables_means_and_generalization(tmp_path):
     assert (tmp_path / "success_by_method.png").stat().st_size > 0
 
 
+def test_report_leaves_out_empty_columns(tmp_path):
+    rows = [row("reach_target", "hep", 10, 0.8), row("pick_lift", "hep", 10, 0.6), row("reach_target", "hep", 1, 0.1)]
+    run_grid.report(tmp_path, rows)
+    header = next(line for line in (tmp_path / "grid.md").read_text().splitlines() if line.startswith("| method |"))
+    assert "reach_target @1" in header and "pick_lift @1" not in header and "pick_lift @10" in header
+
+
 def test_suite_of_tasks_and_refusals(tmp_path):
     assert run_grid.suite_of("slide_block") == "sim" and run_grid.suite_of("drawer-open-v3") == "metaworld"
     with pytest.raises(ValueError, match="unknown task 'reach'"):
