@@ -50,7 +50,7 @@ def test_report_leaves_out_empty_columns(tmp_path):
     rows = [row("reach_target", "hep", 10, 0.8), row("pick_lift", "hep", 10, 0.6), row("reach_target", "hep", 1, 0.1)]
     run_grid.report(tmp_path, rows)
     header = next(line for line in (tmp_path / "grid.md").read_text().splitlines() if line.startswith("| method |"))
-    assert "reach_target @1" in header and "pick_lift @1" not in header and "pick_lift @10" in header
+    assert "reach_target @1 |" in header and "pick_lift @1 |" not in header and "pick_lift @10 |" in header
 
 
 def test_suite_of_tasks_and_refusals(tmp_path):
