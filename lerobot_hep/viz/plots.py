@@ -111,6 +111,16 @@ def _figure(nrows: int = 1, ncols: int = 1, size=(6.4, 4.0)):
     return fig, axes
 
 
+def _save(fig, out_png: str | Path, title: str | None = None) -> Path:
+    """Write ``fig`` (with an optional suptitle) to ``out_png``, creating its folder."""
+    if title:
+        fig.suptitle(title)
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    return out
+
+
 def plot_training_curves(source, out_png: str | Path, title: str | None = None,
                          keys: Sequence[str] = ("loss", "loss_high", "loss_low")) -> Path:
     """Loss curves vs step (log y) and, when logged, the keypose error in cm on a second panel.
@@ -158,10 +168,7 @@ def plot_training_curves(source, out_png: str | Path, title: str | None = None,
         ax2.set_ylim(bottom=0)
         ax2.grid(True, alpha=0.3)
         ax2.set_title("high level: argmax keypose error")
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    return out
+    return _save(fig, out_png)
 
 
 def wilson_interval(successes: float, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -268,12 +275,7 @@ def plot_success_vs_demos(rows: Sequence[dict], out_png: str | Path, title: str 
         spare.legend(handles, [h.get_label() for h in handles], loc="center", title="method")
     else:
         fig.legend(handles, [h.get_label() for h in handles], loc="outside right upper", title="method")
-    if title:
-        fig.suptitle(title)
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    return out
+    return _save(fig, out_png, title)
 
 
 def plot_success_by_method(rows: Sequence[dict], out_png: str | Path, title: str | None = None,
@@ -313,9 +315,4 @@ def plot_success_by_method(rows: Sequence[dict], out_png: str | Path, title: str
         ax.grid(True, axis="x", alpha=0.3)
     for q in range(len(panels), nrows * ncols):
         axes[q // ncols, q % ncols].set_visible(False)
-    if title:
-        fig.suptitle(title)
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    return out
+    return _save(fig, out_png, title)
