@@ -28,6 +28,8 @@ import shutil
 import signal
 import sys
 import time
+from collections import deque
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -103,13 +105,22 @@ def _episodes(env_kwargs: dict, seeds, workers: int, suite: str = "sim"):
         finally:
             _ENV.close()
         return
-    ctx = mp.get_context("spawn")  # fresh interpreters: no GL / torch thread state inherited from the writer
-    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(env_kwargs, True, suite))
+    # Fresh interpreters (spawn): no GL / torch thread state inherited from the writer. ProcessPoolExecutor rather
+    # than multiprocessing.Pool: a worker that dies raises BrokenProcessPool here, and shutting down never waits on
+    # a queue lock a terminated worker held (Pool.terminate() can hang on that).
+    executor = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                                   initargs=(env_kwargs, True, suite))
+    pending: deque = deque()
+    seeds = iter(seeds)
     try:
-        yield from pool.imap(_simulate, seeds, chunksize=1)
+        while True:
+            while len(pending) < 2 * workers and (s := next(seeds, None)) is not None:
+                pending.append(executor.submit(_simulate, s))  # a few episodes ahead, yielded in seed order
+            if not pending:
+                return
+            yield pending.popleft().result()
     finally:
-        pool.terminate()
-        pool.join()
+        executor.shutdown(wait=True, cancel_futures=True)  # waits for at most the episodes already running
 
 
 def generate(task: str, episodes: int, root: str | Path, workers: int = 2, num_points: int = 1024,
