@@ -7,10 +7,11 @@ the ``hep`` policy config (``--policy.type=hep``), the ``hep_sim`` env config (`
 LeRobot's CLIs import it through the ``lerobot_policy_hep`` shim.
 """
 
+__version__ = "0.2.0"  # before the imports: submodules read it
+
 from .metaworld.config import HEPMetaWorldEnvConfig
 from .policy.configuration_hep import HEPConfig
 from .real import SpaceMouseConfig, UR5eConfig
 from .sim.config import HEPSimEnvConfig
 
 __all__ = ["HEPConfig", "HEPMetaWorldEnvConfig", "HEPSimEnvConfig", "SpaceMouseConfig", "UR5eConfig"]
-__version__ = "0.1.0"

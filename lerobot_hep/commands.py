@@ -14,13 +14,15 @@ def console_script(name: str) -> str:
     return str(path) if path.exists() else name
 
 
-def run_stage(cmd: list[str], log: Path | None = None) -> None:
+def run_stage(cmd: list[str], log: Path | None = None, env: dict[str, str] | None = None) -> None:
     """Run ``cmd`` offline, streaming its output (progress bars included) to the console and, optionally, ``log``.
 
-    Raises ``SystemExit`` naming the command (and the log) when it fails.
+    ``env`` replaces the environment (default: this process's). Raises ``SystemExit`` naming the command (and the
+    log) when it fails.
     """
     print(f"\n$ {' '.join(cmd)}", flush=True)
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env = dict(os.environ if env is None else env)
+    env.update(HF_HUB_OFFLINE="1", MUJOCO_GL=env.get("MUJOCO_GL", "egl"))
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True, bufsize=1) as p:
         sink = log.open("a") if log else None
         try:

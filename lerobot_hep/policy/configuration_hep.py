@@ -1,10 +1,14 @@
 """HEPConfig: the ``--policy.type=hep`` configuration.
 
-Defaults follow the paper (ICML 2025, appendix "Training Detail" and "Voxelization Details"): a 64^3 workspace grid
-with at most 6 points per voxel, C8 equivariance, one point-cloud step and three gripper-state history steps, an
-18-step action horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e-4 with weight decay
-5e-4 (batch 16 is lerobot-train's ``--batch_size``). These are GPU settings; ``configs/hep_cpu.json`` is the small
-preset for CPUs, tests and the quickstart.
+Which defaults are the paper's (ICML 2025, appendices "Training Detail" and "Voxelization Details"): the 64^3
+workspace grid with at most 6 points per voxel, one point-cloud step and three history steps, the 18-step action
+horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e-4 with weight decay 5e-4, batch 16
+(lerobot-train's ``--batch_size``).
+
+Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
+gradient clipping, the warm-up + cosine schedule, and the keypose head's training (``keypose_logit_scale``,
+``keypose_target_sigma``, ``keypose_gripper_input``; ``benchmarks/diagnose_keypose.py`` measures them). The
+defaults are GPU settings; ``configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart.
 """
 
 from __future__ import annotations
@@ -54,6 +58,9 @@ class HEPConfig(PreTrainedConfig):
     unet_widths: tuple[int, ...] = (8, 16, 32)  # regular fields per U-Net level (one 2x downsampling per level)
     keypose_refinement: bool = True  # soft-argmax over the 3x3x3 neighbourhood of the argmax voxel (sub-voxel t_high)
     high_level_loss_weight: float = 1.0  # weight of L_high in L_high + L_low
+    keypose_logit_scale: float = 10.0  # fixed gain on the head's logits: AdamW moves them 10x faster (1: plain head)
+    keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
+    keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
@@ -95,14 +102,14 @@ class HEPConfig(PreTrainedConfig):
         }
     )
 
-    # --- Optimisation presets (paper) --------------------------------------------------------------------------------
-    optimizer_lr: float = 1e-4
-    optimizer_betas: tuple[float, float] = (0.95, 0.999)
-    optimizer_eps: float = 1e-8
-    optimizer_weight_decay: float = 5e-4
-    optimizer_grad_clip_norm: float = 10.0
-    scheduler_name: str = "cosine"
-    scheduler_warmup_steps: int = 500
+    # --- Optimisation presets --------------------------------------------------------------------------------------
+    optimizer_lr: float = 1e-4  # AdamW learning rate (paper)
+    optimizer_betas: tuple[float, float] = (0.95, 0.999)  # AdamW betas (this project's; EquiDiff's)
+    optimizer_eps: float = 1e-8  # AdamW epsilon
+    optimizer_weight_decay: float = 5e-4  # AdamW weight decay (paper)
+    optimizer_grad_clip_norm: float = 10.0  # gradient-norm clipping (this project's)
+    scheduler_name: str = "cosine"  # diffusers schedule after warm-up; decays to 0 at lerobot-train's --steps
+    scheduler_warmup_steps: int = 500  # linear warm-up steps (this project's)
 
     def __post_init__(self):
         super().__post_init__()
@@ -126,6 +133,10 @@ class HEPConfig(PreTrainedConfig):
                 "the workspace must be square in x and y (got extents "
                 f"{hi[0] - lo[0]:.3f} x {hi[1] - lo[1]:.3f}) so that rotations about z map the grid onto itself"
             )
+        if self.keypose_logit_scale <= 0:
+            raise ValueError(f"keypose_logit_scale must be > 0, got {self.keypose_logit_scale}")
+        if self.keypose_target_sigma < 0:
+            raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
         if self.group_order < 1:
             raise ValueError(f"group_order must be >= 1 (the order of C_N), got {self.group_order}")
         for name in ("grid_size", "local_grid_size"):

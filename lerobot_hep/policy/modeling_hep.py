@@ -22,6 +22,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from .. import __version__
 from ..pointcloud import OBS_POINT_CLOUD
 from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
@@ -116,15 +117,19 @@ class HEPPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_keypose(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, 3)`` high-level keypose ``t_high`` in the robot-base frame (metres)."""
-        return self.model.keypose(self.model.keypose_logits(batch[OBS_POINT_CLOUD]))
+        return self.model.keypose(self._keypose_logits(batch))
 
     @torch.no_grad()
     def keypose_heatmap(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, G, G, G)`` keypose probabilities over the workspace grid, indexed (x, y, z) (for visualization)."""
-        logits = self.model.keypose_logits(batch[OBS_POINT_CLOUD])
+        logits = self._keypose_logits(batch)
         return logits.flatten(1).softmax(-1).reshape(logits.shape)
 
     # --- helpers -----------------------------------------------------------------------------------------------------
+    def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
+        state = self._states(batch)[:, -1] if self.config.keypose_gripper_input else None
+        return self.model.keypose_logits(batch[OBS_POINT_CLOUD], state)
+
     def _states(self, batch: dict[str, Tensor]) -> Tensor:
         if len(self._queues[OBS_STATE]) > 0:
             return torch.stack(list(self._queues[OBS_STATE]), dim=1)
@@ -173,6 +178,21 @@ def make_noise_scheduler(config: HEPConfig) -> DDPMScheduler | DDIMScheduler:
 _LEARNED_BUFFERS = ("running_mean", "running_var", "num_batches_tracked")
 
 
+def _refuse_version_0_1_checkpoints(module, state_dict, prefix, *_) -> None:
+    """Name the writer of a checkpoint from lerobot-hep 0.1, whose U-Nets used escnn's ``IIDBatchNorm3d``.
+
+    Its weights cannot be converted: 0.2 also changed what they mean (``InnerBatchNorm`` statistics, the keypose
+    logit scale, the Gaussian keypose target), so loading them would silently change the policy's behaviour.
+    """
+    old = [k for k in state_dict if k.startswith(prefix) and k.endswith("regular_running_var")]
+    if old:
+        raise ValueError(
+            f"this HEP checkpoint was written by lerobot-hep 0.1 (IIDBatchNorm3d U-Nets, e.g. '{old[0]}'); this is "
+            f"lerobot-hep {__version__}, whose keypose head differs: retrain it, or load it in an environment with "
+            "lerobot_policy_hep==0.1.0"
+        )
+
+
 class HEPModel(nn.Module):
     """The two agents. All positions are metres in the robot-base frame unless a docstring says otherwise.
 
@@ -188,15 +208,16 @@ class HEPModel(nn.Module):
         self.register_buffer("workspace_max", torch.tensor(config.workspace_max, dtype=torch.float32), persistent=False)
         ws_extent = self.workspace_max - self.workspace_min
         # The paper uses the same stacked-voxel architecture (separate weights) for both levels.
-        stacked_voxels = lambda extent, grid: StackedVoxelEncoder(  # noqa: E731
+        stacked_voxels = lambda extent, grid, extra=3: StackedVoxelEncoder(  # noqa: E731
             group_order=n,
             out_fields=fields(config.voxel_feature_fields),
             hidden_fields=fields(config.pointnet_hidden_fields),
-            extra_channels=3,
+            extra_channels=extra,
             voxel_size=tuple((extent / grid).tolist()),
             stacked=config.use_stacked_voxels,
         )
-        self.high_encoder = stacked_voxels(ws_extent, config.grid_size)
+        # rgb, and the gripper state where it disambiguates closed-loop keypose labels
+        self.high_encoder = stacked_voxels(ws_extent, config.grid_size, 3 + int(config.keypose_gripper_input))
         self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=tuple(map(fields, config.unet_widths)))
         # Without Frame Transfer the low level sees the whole workspace around its centre instead of a local window.
         low_extent = torch.full((3,), config.local_window) if config.use_frame_transfer else ws_extent
@@ -222,6 +243,7 @@ class HEPModel(nn.Module):
         )
         self.noise_scheduler = make_noise_scheduler(config)
         self._persist_learned_buffers_only()
+        self.register_load_state_dict_pre_hook(_refuse_version_0_1_checkpoints)
         self.register_load_state_dict_post_hook(lambda module, _keys: module._refresh_cached_filters())
 
     def train(self, mode: bool = True) -> HEPModel:
@@ -241,15 +263,22 @@ class HEPModel(nn.Module):
             self.eval()
 
     # --- high level ----------------------------------------------------------------------------------------------
-    def keypose_logits(self, cloud: Tensor) -> Tensor:
+    def keypose_logits(self, cloud: Tensor, state: Tensor | None = None) -> Tensor:
         """``(B, N, 6)`` cloud -> ``(B, G, G, G)`` invariant logits over the workspace grid, indexed (x, y, z).
 
+        ``state`` ``(B, D)``: the current (normalized) end-effector state, required with ``keypose_gripper_input``;
+        its gripper entry (invariant) becomes one more per-point channel.
         Equivariant: rotating the cloud by 90 degrees about the workspace axis rotates the logit grid; shifting it
         by whole voxels shifts the grid.
         """
         c = self.config
+        if c.keypose_gripper_input:
+            if state is None:
+                raise ValueError("keypose_gripper_input=True: keypose_logits needs the current state (B, D)")
+            gripper = state[:, c.layout.gripper_index].to(cloud.dtype)
+            cloud = torch.cat([cloud, gripper[:, None, None].expand(-1, cloud.shape[1], 1)], dim=-1)
         voxels = voxelize(cloud, self.workspace_min, self.workspace_max, c.grid_size, c.max_points_per_voxel)
-        return self.high_unet(self.high_encoder(voxels))
+        return c.keypose_logit_scale * self.high_unet(self.high_encoder(voxels))
 
     def keypose(self, logits: Tensor) -> Tensor:
         """``(B, G, G, G)`` logits -> ``(B, 3)`` t_high: the argmax voxel centre, optionally refined.
@@ -311,6 +340,44 @@ class HEPModel(nn.Module):
             cond_poses = torch.cat([cond_poses, row], dim=1)
         return obs_features, cond_poses, origin
 
+    def high_level_loss(self, cloud: Tensor, keypose: Tensor, state: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Cross-entropy of the keypose heatmap against the demonstrated keypose, and the ``(B,)`` argmax errors (m).
+
+        The target is the one-hot keypose voxel, or with ``keypose_target_sigma > 0`` a Gaussian over voxel centres
+        around the continuous keypose (sigma in voxels): rotating or translating the scene moves it with the grid.
+        """
+        logits = self.keypose_logits(cloud, state)
+        loss = F.cross_entropy(logits.flatten(1), self.keypose_target(keypose))
+        with torch.no_grad():
+            errors = (self.keypose(logits) - keypose).norm(dim=-1)
+        return loss, errors
+
+    def keypose_target(self, keypose: Tensor) -> Tensor:
+        """``(B, 3)`` keypose -> class indices ``(B,)`` (one-hot target) or probabilities ``(B, G ** 3)``."""
+        c, g = self.config, self.config.grid_size
+        if c.keypose_target_sigma <= 0:
+            index = voxel_index(keypose, self.workspace_min, self.workspace_max, g)
+            return (index[:, 0] * g + index[:, 1]) * g + index[:, 2]
+        axis = torch.arange(g, device=keypose.device)
+        centres = voxel_center(
+            torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3),
+            self.workspace_min, self.workspace_max, g,
+        )
+        size = (self.workspace_max - self.workspace_min) / g
+        d2 = (((centres.unsqueeze(0) - keypose.unsqueeze(1)) / size) ** 2).sum(-1)  # (B, G^3) squared voxel distance
+        return (-d2 / (2 * c.keypose_target_sigma**2)).softmax(-1)
+
+    def low_level_loss(self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor) -> Tensor:
+        """Diffusion loss of the action chunk in the frame of the demonstrated keypose (teacher forcing)."""
+        c = self.config
+        obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
+        clean = self.to_low_frame(actions, origin)
+        noise = torch.randn_like(clean)
+        steps = torch.randint(0, c.num_train_timesteps, (clean.shape[0],), device=clean.device)
+        noisy = self.noise_scheduler.add_noise(clean, noise, steps)
+        pred = self.denoiser(noisy, steps, cond_poses, obs_features)
+        return F.mse_loss(pred, noise if c.prediction_type == "epsilon" else clean)
+
     def compute_loss(
         self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor
     ) -> tuple[Tensor, Tensor, float]:
@@ -322,27 +389,20 @@ class HEPModel(nn.Module):
         Returns:
             ``(L_high, L_low, mean keypose error in metres of the argmax)``.
         """
-        c = self.config
-        logits = self.keypose_logits(cloud)
-        target = voxel_index(keypose, self.workspace_min, self.workspace_max, c.grid_size)
-        target_flat = (target[:, 0] * c.grid_size + target[:, 1]) * c.grid_size + target[:, 2]
-        loss_high = F.cross_entropy(logits.flatten(1), target_flat)
-        with torch.no_grad():
-            keypose_error = float((self.keypose(logits) - keypose).norm(dim=-1).mean())
+        loss_high, errors = self.high_level_loss(cloud, keypose, states[:, -1])
+        return loss_high, self.low_level_loss(cloud, states, actions, keypose), float(errors.mean())
 
-        obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
-        clean = self.to_low_frame(actions, origin)
-        noise = torch.randn_like(clean)
-        steps = torch.randint(0, c.num_train_timesteps, (clean.shape[0],), device=clean.device)
-        noisy = self.noise_scheduler.add_noise(clean, noise, steps)
-        pred = self.denoiser(noisy, steps, cond_poses, obs_features)
-        loss_low = F.mse_loss(pred, noise if c.prediction_type == "epsilon" else clean)
-        return loss_high, loss_low, keypose_error
+    def generate(
+        self, cloud: Tensor, states: Tensor, noise: Tensor | None = None, keypose: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """Sample a chunk: ``(B, horizon, D)`` absolute actions and the ``(B, 3)`` keypose they were planned from.
 
-    def generate(self, cloud: Tensor, states: Tensor, noise: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        """Sample a chunk: ``(B, horizon, D)`` absolute actions and the ``(B, 3)`` keypose they were planned from."""
+        ``keypose`` ``(B, 3)`` replaces the high level's prediction (e.g. a demonstrated keypose, to judge the low
+        level alone).
+        """
         c = self.config
-        keypose = self.keypose(self.keypose_logits(cloud))
+        if keypose is None:
+            keypose = self.keypose(self.keypose_logits(cloud, states[:, -1]))
         obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
         shape = (cloud.shape[0], c.horizon, c.layout.dim)
         sample = noise.to(cloud) if noise is not None else torch.randn(shape, device=cloud.device, dtype=cloud.dtype)

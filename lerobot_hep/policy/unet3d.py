@@ -1,7 +1,7 @@
 """SO(2)-equivariant 3-D networks on voxel grids: the high-level U-Net and the low-level grid encoder.
 
 Both are built from the same escnn blocks on ``gspaces.rot2dOnR3(N)`` (cyclic rotations ``C_N`` about z):
-``[2x2x2 max-pool] -> (R3Conv -> IIDBatchNorm3d -> ReLU) x 2``, regular fields throughout.
+``[2x2x2 max-pool] -> (R3Conv -> InnerBatchNorm -> ReLU) x 2``, regular fields throughout.
 
 Exactness on a cubic grid: only the 90-degree elements of ``C_N`` map the grid to itself (use ``C4`` to test).
 Down-sampling is a ``2x2x2`` max-pool rather than a stride-2 ``3x3x3`` conv because a stride-2 conv with padding 1
@@ -63,13 +63,19 @@ def equivariant_conv3d(
 def conv_block(
     in_type: enn.FieldType, out_type: enn.FieldType, kernel_size: int = 3, full_basis: bool | None = None
 ) -> enn.SequentialModule:
-    """``(R3Conv -> IIDBatchNorm3d -> ReLU) x 2``, grid size kept."""
+    """``(R3Conv -> InnerBatchNorm -> ReLU) x 2``, grid size kept.
+
+    ``InnerBatchNorm`` (one mean and variance per regular field, shared by its group channels: equivariant) rather
+    than ``IIDBatchNorm3d``, which detaches its batch statistics: its backward pass then ignores the normalization,
+    and a channel that is constant over the batch (common on sparse voxel grids) has its gradient scaled by
+    ``1 / sqrt(eps)``. With ``InnerBatchNorm`` the keypose head learns several times faster.
+    """
     return enn.SequentialModule(
         equivariant_conv3d(in_type, out_type, kernel_size, full_basis=full_basis),
-        enn.IIDBatchNorm3d(out_type),
+        enn.InnerBatchNorm(out_type),
         enn.ReLU(out_type, inplace=True),
         equivariant_conv3d(out_type, out_type, kernel_size, full_basis=full_basis),
-        enn.IIDBatchNorm3d(out_type),
+        enn.InnerBatchNorm(out_type),
         enn.ReLU(out_type, inplace=True),
     )
 

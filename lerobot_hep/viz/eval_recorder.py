@@ -126,8 +126,8 @@ class PolicyRecorder:
         return self._originals["reset"]()
 
     # --- wrapped methods -----------------------------------------------------------------------------------------
-    def _keypose_logits(self, cloud):
-        logits = self._originals["keypose_logits"](cloud)
+    def _keypose_logits(self, cloud, state=None):
+        logits = self._originals["keypose_logits"](cloud, state)
         self._logits = logits.detach()
         return logits
 

@@ -316,3 +316,41 @@ def plot_success_by_method(rows: Sequence[dict], out_png: str | Path, title: str
     for q in range(len(panels), nrows * ncols):
         axes[q // ncols, q % ncols].set_visible(False)
     return _save(fig, out_png, title)
+
+
+def plot_learning_curves(rows: Sequence[dict], out_png: str | Path, title: str | None = None) -> Path:
+    """Success (with Wilson intervals) and training keypose error against training steps and training time.
+
+    Args:
+        rows: ``benchmarks/learning_curve.py`` rows (``task``, ``method``, ``rev``, ``step``, ``train_wall_s``,
+            ``success``, ``ci_low``, ``ci_high``, ``keypose_error_m``); one line per ``(task, demos, method, seed,
+            rev)``.
+    Returns the PNG path.
+    """
+    curves: dict[tuple, list[dict]] = {}
+    for r in rows:
+        curves.setdefault((r["task"], r["demos"], r["method"], r["seed"], r.get("rev", "")), []).append(r)
+    if not curves:
+        raise ValueError("no learning-curve rows to plot")
+    fig, axes = _figure(2, 2)
+    for (task, demos, method, seed, rev), pts in sorted(curves.items()):
+        pts = sorted(pts, key=lambda r: r["step"])
+        label = f"{task} ({demos} demos) {method} s{seed} @{rev}"
+        for col, x_key in enumerate(("step", "train_wall_s")):
+            xs = [r[x_key] / (60 if x_key == "train_wall_s" else 1) if r.get(x_key) is not None else float("nan")
+                  for r in pts]
+            line, = axes[0, col].plot(xs, [r["success"] for r in pts], marker="o", ms=3, label=label)
+            axes[0, col].fill_between(xs, [r["ci_low"] for r in pts], [r["ci_high"] for r in pts],
+                                      color=line.get_color(), alpha=0.15, lw=0)
+            errs = [100 * r["keypose_error_m"] if r.get("keypose_error_m") is not None else float("nan") for r in pts]
+            axes[1, col].plot(xs, errs, marker="o", ms=3, color=line.get_color())
+    for col, xlabel in enumerate(("training step", "training time (min, this machine)")):
+        axes[0, col].set_ylim(-0.02, 1.02)
+        axes[0, col].set_ylabel("success rate")
+        axes[1, col].set_ylabel("training keypose error (cm)")
+        axes[1, col].set_ylim(bottom=0)
+        for row in (0, 1):
+            axes[row, col].set_xlabel(xlabel)
+            axes[row, col].grid(True, alpha=0.3)
+    axes[0, 0].legend(fontsize="small")
+    return _save(fig, out_png, title or "HEP learning curves")

@@ -88,24 +88,27 @@ def test_predict_action_chunk_is_rotation_equivariant(closed_loop_run, quarter_t
     assert relative_error(actions_r, rot(actions)) < 1e-4
 
 
-def test_predict_action_chunk_is_translation_equivariant(closed_loop_run):
-    """Whole-voxel shifts move the argmax keypose and, through Frame Transfer, the actions exactly.
+def test_low_level_is_translation_equivariant_and_the_keypose_follows_shifts(closed_loop_run):
+    """Shifting the scene shifts the actions exactly once the keypose is shifted (Frame Transfer), and moves the
+    high level's keypose by the shift to within one voxel.
 
-    The sub-voxel refinement is switched off here: the U-Net's zero padding makes its logits translation
-    equivariant only up to border effects, which the soft-argmax weights would pick up (millimetres).
+    The keypose itself is only approximately translation equivariant: the U-Net's zero padding and its 2x2x2
+    pooling make its logits depend on where the scene sits in the grid (logit changes of about one unit here).
     """
     trained_policy, _ = closed_loop_run
+    model = trained_policy.model
     cloud, states = block_scenes()
-    assert_unique_argmax(trained_policy, cloud)
-    trained_policy.config.keypose_refinement = False
     shift = torch.tensor([1 * VOXEL, -1 * VOXEL, 1 * VOXEL])
-    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(2))
-    actions, keypose = run(trained_policy, cloud, states, noise)
     moved = lambda x: torch.cat([x[..., :3] + shift, x[..., 3:]], -1)  # noqa: E731
-    actions_t, keypose_t = run(trained_policy, moved(cloud), moved(states), noise)
-    trained_policy.config.keypose_refinement = True
-    assert relative_error(keypose_t, keypose + shift) < 1e-5
+    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(2))
+    torch.manual_seed(0)
+    with torch.no_grad():
+        actions, keypose = model.generate(cloud, states, noise=noise)
+        actions_t, _ = model.generate(moved(cloud), moved(states), noise=noise, keypose=keypose + shift)
+        _, keypose_t = model.generate(moved(cloud), moved(states), noise=noise)
     assert relative_error(actions_t, moved(actions)) < 1e-4
+    assert torch.allclose((actions_t - actions)[..., :3], shift.expand(2, 18, 3), atol=1e-4)  # they did move
+    assert float((keypose_t - keypose - shift).abs().max()) <= VOXEL + 1e-6
 
 
 def test_equivariance_check_can_fail(closed_loop_run):
@@ -234,3 +237,54 @@ def test_ablations_build_and_run(ablation):
     actions = policy.predict_action_chunk({"observation.point_cloud": cloud, "observation.state": states})
     assert actions.shape == (1, config.n_action_steps, config.layout.dim)
     assert torch.isfinite(actions).all()
+
+
+@pytest.mark.parametrize("sigma", [0.0, 1.0])
+def test_keypose_target_peaks_at_the_keypose_voxel_and_rotates_with_the_grid(sigma):
+    model = HEPPolicy(make_config(keypose_target_sigma=sigma)).model
+    g = model.config.grid_size
+    keypose = CENTER + torch.tensor([[0.061, -0.032, 0.017], [-0.11, 0.09, -0.047]])
+    target = model.keypose_target(keypose)
+    index = ((keypose - torch.tensor(WORKSPACE_MIN)) / VOXEL).floor().long()
+    expected = (index[:, 0] * g + index[:, 1]) * g + index[:, 2]
+    if sigma == 0:
+        assert torch.equal(target, expected)
+        return
+    assert target.shape == (2, g**3) and torch.allclose(target.sum(-1), torch.ones(2))
+    assert torch.equal(target.argmax(-1), expected)
+    # a +90 degree rotation about the workspace axis is rot90 on the (x, y) axes of the target grid
+    rotated = model.keypose_target(rotate_about_center(torch.cat([keypose, torch.zeros(2, 7)], -1), 1)[:, :3])
+    grid = target.reshape(2, g, g, g)
+    assert relative_error(rotated.reshape(2, g, g, g), torch.rot90(grid, 1, dims=(1, 2))) < 1e-5
+    assert relative_error(rotated.reshape(2, g, g, g), grid) > 0.5  # not vacuous: the target moved
+
+
+def test_gripper_input_changes_the_heatmap_and_keeps_it_equivariant():
+    torch.manual_seed(0)
+    policy = HEPPolicy(make_config(keypose_gripper_input=True))
+    torch.nn.init.normal_(policy.model.high_unet.head.weights)  # the zero-initialised head hides every input
+    policy.eval()  # escnn expands the filters of the new weights here
+    cloud, states = block_scenes()
+    state = states[:, -1]
+    with pytest.raises(ValueError, match="needs the current state"):
+        policy.model.keypose_logits(cloud)
+
+    def logits(c, s):
+        torch.manual_seed(0)
+        return policy.model.keypose_logits(c, s)
+
+    base = logits(cloud, state)
+    closed = state.clone()
+    closed[:, -1] = -state[:, -1] + 0.5
+    assert relative_error(logits(cloud, closed), base) > 1e-3
+    rotated = logits(rotate_about_center(cloud, 1), rotate_about_center(state, 1))
+    assert relative_error(rotated, torch.rot90(base, 1, dims=(1, 2))) < 1e-4
+
+
+def test_version_0_1_checkpoints_are_refused_with_their_version():
+    policy = HEPPolicy(make_config())
+    state = policy.state_dict()
+    # lerobot-hep 0.1 stored escnn IIDBatchNorm3d statistics under these names
+    state["model.high_unet.down.0.1.regular_running_var"] = torch.ones(4)
+    with pytest.raises(ValueError, match=r"written by lerobot-hep 0\.1 .*retrain it"):
+        policy.load_state_dict(state)

@@ -1,0 +1,195 @@
+"""Why does (or doesn't) HEP's keypose head learn? Training diagnostics and label statistics, as JSON lines.
+
+    python benchmarks/diagnose_keypose.py --root benchmarks/results/data/reach_target_10 --steps 600 \
+        --out benchmarks/results/diagnose/reach_target.jsonl [--set unet_widths=[4,8,16] --set optimizer_lr=1e-3]
+
+Trains the CPU preset (``configs/hep_cpu.json`` with ``--set`` overrides, JSON values) the way ``lerobot-train``
+does (the preset's AdamW, warm-up + cosine schedule over ``--steps``, gradient clipping) and every ``--every``
+steps appends a row with:
+
+* ``lr``: the learning rate actually applied at that step (per parameter group);
+* ``loss_high``, ``loss_low``, ``keypose_error_m`` (training batch);
+* ``logit_margin``: max minus median keypose logit, batch mean; ``head_weight_norm``: the keypose head's weights;
+* ``grad_norm/<module>``: gradient norms before clipping for the stacked voxels, the U-Net body, its head and the
+  low level, and ``grad_norm/total``.
+
+Before training it prints (and writes as the first row) the label statistics of the dataset: how many keypose
+labels fall outside the workspace box (clamped onto the grid border), and how often two frames of one episode with
+near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
+one voxel apart (the ambiguity of closed-loop labels at a gripper change).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+from lerobot.configs import FeatureType
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.utils.constants import OBS_STATE
+from lerobot.utils.feature_utils import dataset_to_policy_features
+from tqdm import tqdm
+
+from lerobot_hep.pointcloud import OBS_POINT_CLOUD
+from lerobot_hep.policy.configuration_hep import HEPConfig
+from lerobot_hep.policy.modeling_hep import HEPPolicy
+from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
+from lerobot_hep.policy.voxelize import voxel_index
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def build_policy(root: Path, preset: Path, overrides: dict) -> tuple[HEPPolicy, LeRobotDataset, object]:
+    dataset = LeRobotDataset("local/diagnose", root=root)
+    features = dataset_to_policy_features(dataset.meta.features)
+    policy_cfg = {k: v for k, v in json.loads(preset.read_text())["policy"].items() if k != "type"}
+    policy_cfg.update(overrides)
+    for k, v in policy_cfg.items():
+        if isinstance(v, list):
+            policy_cfg[k] = tuple(v)
+    config = HEPConfig(
+        input_features={k: f for k, f in features.items() if f.type is not FeatureType.ACTION},
+        output_features={k: f for k, f in features.items() if f.type is FeatureType.ACTION},
+        **policy_cfg,
+    )
+    policy = HEPPolicy(config, dataset_stats=dataset.meta.stats, dataset_meta=dataset.meta).train()
+    pre, _ = make_hep_pre_post_processors(config, dataset.meta.stats)
+    return policy, dataset, pre
+
+
+def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: float) -> dict:
+    """Clamped keypose labels and closed-loop label ambiguity between near-identical clouds of one episode."""
+    c, table = policy.config, policy._keyframe_table()
+    lo, hi = torch.tensor(c.workspace_min), torch.tensor(c.workspace_max)
+    n = len(table.next_keyframe)
+    keyposes = table.keypose(torch.arange(n))
+    outside = ~((keyposes >= lo) & (keyposes < hi)).all(-1)
+    per_axis = {ax: int(((keyposes[:, i] < lo[i]) | (keyposes[:, i] >= hi[i])).sum()) for i, ax in enumerate("xyz")}
+    voxel = (hi - lo) / c.grid_size
+    # occupancy of every frame on the high-level grid
+    occupancy = []
+    for i in range(n):
+        xyz = torch.as_tensor(dataset.hf_dataset[i][OBS_POINT_CLOUD])[:, :3].float()
+        idx = voxel_index(xyz[((xyz >= lo) & (xyz < hi)).all(-1)], lo, hi, c.grid_size)
+        grid = torch.zeros(c.grid_size**3, dtype=torch.bool)
+        grid[(idx[:, 0] * c.grid_size + idx[:, 1]) * c.grid_size + idx[:, 2]] = True
+        occupancy.append(grid)
+    occupancy = torch.stack(occupancy).float()
+    pairs = ambiguous = 0
+    episodes = torch.unique(table.episode_start)
+    for start in episodes.tolist():
+        frames = torch.nonzero(table.episode_start == start).flatten()
+        occ = occupancy[frames]
+        inter = occ @ occ.T
+        union = occ.sum(1, keepdim=True) + occ.sum(1) - inter
+        iou = inter / union.clamp_min(1)
+        near = torch.triu(iou >= iou_threshold, diagonal=1)
+        dist = (keyposes[frames].unsqueeze(1) - keyposes[frames].unsqueeze(0)).norm(dim=-1)
+        pairs += int(near.sum())
+        ambiguous += int((near & (dist > voxel.max())).sum())
+    return {
+        "frames": n,
+        "keyframes_per_episode": sum(len(k) for k in table.keyframes) / len(table.keyframes),
+        "labels_outside_box": int(outside.sum()),
+        "labels_outside_box_per_axis": per_axis,
+        "near_identical_pairs": pairs,
+        "near_identical_pairs_with_labels_over_one_voxel_apart": ambiguous,
+        "iou_threshold": iou_threshold,
+    }
+
+
+def module_groups(policy: HEPPolicy) -> dict[str, list[torch.nn.Parameter]]:
+    m = policy.model
+    head = list(m.high_unet.head.parameters())
+    head_ids = {id(p) for p in head}
+    return {
+        "stacked_voxels": list(m.high_encoder.parameters()),
+        "unet_body": [p for p in m.high_unet.parameters() if id(p) not in head_ids],
+        "head": head,
+        "low_level": [*m.low_encoder.parameters(), *m.low_grid_encoder.parameters(), *m.denoiser.parameters()],
+    }
+
+
+def grad_norm(params) -> float:
+    grads = [p.grad.detach().flatten() for p in params if p.grad is not None]
+    return float(torch.cat(grads).norm()) if grads else 0.0
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--root", type=Path, required=True, help="LeRobotDataset root (e.g. from lerobot_hep.sim.generate)")
+    p.add_argument("--preset", type=Path, default=REPO / "configs" / "hep_cpu.json")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=JSON", help="HEPConfig override")
+    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--every", type=int, default=25)
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--iou", type=float, default=0.9, help="occupancy IoU above which two clouds count as near-identical")
+    p.add_argument("--no-labels", action="store_true", help="skip the label statistics")
+    p.add_argument("--high-only", action="store_true", help="train the high level alone (L_high; twice as fast)")
+    p.add_argument("--out", type=Path, required=True, help="JSON-lines output (overwritten)")
+    args = p.parse_args(argv)
+    overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
+    torch.manual_seed(args.seed)
+    policy, dataset, pre = build_policy(args.root, args.preset, overrides)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    sink = args.out.open("w")
+
+    def emit(row: dict) -> None:
+        sink.write(json.dumps(row) + "\n")
+        sink.flush()
+
+    emit({"settings": overrides, "root": str(args.root), "steps": args.steps, "batch_size": args.batch_size})
+    if not args.no_labels:
+        stats = label_statistics(policy, dataset, args.iou)
+        print(json.dumps(stats))
+        emit({"labels": stats})
+
+    config = policy.config
+    optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
+    scheduler = config.get_scheduler_preset().build(optimizer, args.steps)
+    groups = module_groups(policy)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=args.batch_size, shuffle=True, drop_last=True,
+                                         num_workers=1, generator=torch.Generator().manual_seed(args.seed))
+    progress, step, start = tqdm(total=args.steps, desc="training"), 0, time.time()
+    while step < args.steps:
+        for batch in loader:
+            batch = pre(batch)
+            if args.high_only:
+                table = policy._keyframe_table()
+                keypose, state = table.keypose(batch["index"]), table.state_history(batch["index"], 1)[:, -1]
+                loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose,
+                                                            policy._normalize(state, OBS_STATE))
+                parts = {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
+            else:
+                loss, parts = policy.forward(batch)
+            optimizer.zero_grad()
+            loss.backward()
+            step += 1
+            if step % args.every == 0 or step == 1:
+                with torch.no_grad():
+                    logits = policy._keypose_logits(batch).flatten(1)
+                margin = float((logits.max(1).values - logits.median(1).values).mean())
+                row = {"step": step, "wall_s": round(time.time() - start, 1),
+                       "lr": [g["lr"] for g in optimizer.param_groups], **parts, "logit_margin": margin,
+                       "head_weight_norm": float(torch.cat([q.detach().flatten() for q in groups["head"]]).norm())}
+                row.update({f"grad_norm/{k}": grad_norm(v) for k, v in groups.items()})
+                row["grad_norm/total"] = grad_norm(policy.parameters())
+                emit(row)
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), config.optimizer_grad_clip_norm)
+            optimizer.step()
+            scheduler.step()
+            progress.update()
+            progress.set_postfix(loss_high=f"{parts['loss_high']:.2f}", err=f"{parts['keypose_error_m']:.3f}")
+            if step == args.steps:
+                break
+    progress.close()
+    sink.close()
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,178 @@
+"""Learning curves: one lerobot-train run, its checkpoints judged by lerobot-eval, rows against steps and time.
+
+    python benchmarks/learning_curve.py --task reach_target --demos 10 --steps 2000 --eval-every 250 \
+        --eval-episodes 30
+    # the same demos and budget on the code of another commit (a git worktree), in the same sitting:
+    python benchmarks/learning_curve.py --task reach_target --demos 10 --steps 2000 --rev b401a25
+    python benchmarks/learning_curve.py --report-only
+
+A curve is identified by ``(task, demos, method, seed, rev)``: ``--method`` is one of ``run_grid.py``'s HEP methods
+(``hep``, ``hep_no_stacked_voxel``, ...), ``--label`` names a variant made with extra ``--train-arg`` flags (e.g.
+``--label lr1e-3 --train-arg=--policy.optimizer_lr=1e-3``), ``--rev`` runs training and evaluation on the code of
+that commit (checked out under ``<out>/worktrees/``, imported through ``PYTHONPATH``, with its own CPU preset).
+
+Training saves a checkpoint every ``--eval-every`` steps; each is evaluated with ``--eval-episodes`` episodes on seeds
+from ``run_grid.EVAL_SEED0 + 1000 * seed`` (disjoint from the demos'). Every evaluated checkpoint appends one row
+``{task, method, demos, seed, rev, step, train_wall_s, eval_wall_s, success, ci_low, ci_high, episodes,
+keypose_error_m, loss_high, loss_low}`` to ``<out>/curves.jsonl``. ``train_wall_s`` is the training compute up to
+that step (the sum of lerobot-train's per-step update and data-loading times, so a resumed run adds no start-up
+time); the losses and the keypose error are lerobot-train's window averages at that step. Resumable: an interrupted
+training run continues from its last checkpoint, and evaluated checkpoints are skipped. Afterwards
+``<out>/curves.png`` shows success and keypose error against steps and against training time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from run_grid import EVAL_SEED0, HEP_METHODS, SUITES, demos_dataset, load_rows, suite_of
+
+from lerobot_hep.commands import console_script, run_stage
+
+REPO = Path(__file__).resolve().parents[1]
+KEY = ("task", "demos", "method", "seed", "rev", "step")
+
+
+def checkout(out: Path, rev: str | None) -> tuple[Path, str]:
+    """The source tree to run (this checkout, or a worktree of ``rev``) and the row's ``rev`` label: a short commit
+    hash, with ``+dirty`` for a checkout whose package or presets differ from its commit."""
+    git = lambda *a: subprocess.run(["git", "-C", str(REPO), *a], check=True, capture_output=True,  # noqa: E731
+                                    text=True).stdout.strip()
+    sha = git("rev-parse", "--short", rev or "HEAD")
+    if rev is None:
+        return REPO, sha + ("+dirty" if git("status", "--porcelain", "lerobot_hep", "configs") else "")
+    tree = out / "worktrees" / sha
+    if not (tree / "lerobot_hep").is_dir():
+        tree.parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--force", "--detach", str(tree), sha], check=True)
+    return tree, sha
+
+
+def train_rows(log: Path) -> list[dict]:
+    """lerobot-train's metric rows with ``train_wall_s``: cumulative update + data time up to each logged step."""
+    from lerobot_hep.viz.plots import parse_train_log
+
+    rows, total, prev = [], 0.0, 0
+    for r in parse_train_log(log) if log.exists() else []:
+        if r["step"] <= prev:  # a resumed run logs again from its checkpoint: keep the first pass's rows
+            continue
+        total += (r.get("update_s", 0.0) + r.get("dataloading_s", 0.0)) * (r["step"] - prev)
+        rows.append({**r, "train_wall_s": round(total, 1)})
+        prev = r["step"]
+    return rows
+
+
+def train(tree: Path, args, data: Path, run_dir: Path, env: dict) -> None:
+    """Run (or resume) lerobot-train to ``args.steps``, saving every ``args.eval_every`` steps."""
+    last = run_dir / "train" / "checkpoints" / "last"
+    state = last / "training_state" / "training_step.json"
+    common = [f"--steps={args.steps}", f"--save_freq={args.eval_every}", f"--log_freq={args.log_freq}",
+              "--wandb.enable=false"]
+    if state.exists() and json.loads(state.read_text())["step"] >= args.steps:
+        return
+    if state.exists():
+        cmd = [console_script("lerobot-train"), f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
+               "--resume=true", *common]
+    else:
+        shutil.rmtree(run_dir / "train", ignore_errors=True)  # died before its first checkpoint
+        (run_dir / "train.log").unlink(missing_ok=True)
+        _, preset, *_ = SUITES[suite_of(args.task)]
+        preset = tree / preset.relative_to(REPO)
+        cmd = [console_script("lerobot-train"), f"--config_path={preset}", *HEP_METHODS[args.method],
+               *args.train_arg, f"--dataset.repo_id=local/{args.task}_{args.demos}", f"--dataset.root={data}",
+               f"--output_dir={run_dir / 'train'}", f"--job_name=curve_{args.task}", f"--seed={args.seed}", *common]
+    run_stage(cmd, run_dir / "train.log", env=env)
+
+
+def evaluate(args, checkpoint: Path, eval_dir: Path, env: dict) -> tuple[dict, float]:
+    env_type, _, eval_args, _ = SUITES[suite_of(args.task)]
+    shutil.rmtree(eval_dir, ignore_errors=True)
+    start = time.time()
+    run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
+               f"--env.task={args.task}", *eval_args, f"--eval.n_episodes={args.eval_episodes}",
+               f"--eval.batch_size={min(2, args.eval_episodes)}", f"--seed={EVAL_SEED0 + 1000 * args.seed}",
+               f"--output_dir={eval_dir}", "--policy.device=cpu"], eval_dir.with_suffix(".log"), env=env)
+    return json.loads((eval_dir / "eval_info.json").read_text())["overall"], time.time() - start
+
+
+def report(out: Path) -> None:
+    from lerobot_hep.viz.plots import plot_learning_curves
+
+    rows = load_rows(out / "curves.jsonl")
+    if not rows:
+        print("no curve rows yet: nothing to plot")
+        return
+    print(f"wrote {plot_learning_curves(rows, out / 'curves.png')}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="reach_target")
+    p.add_argument("--demos", type=int, default=10)
+    p.add_argument("--method", default="hep", choices=sorted(HEP_METHODS))
+    p.add_argument("--label", default=None, help="row name of a --train-arg variant (default: --method)")
+    p.add_argument("--train-arg", action="append", default=[], help="extra lerobot-train flag (repeatable)")
+    p.add_argument("--rev", default=None, help="train and evaluate the code of this git revision")
+    p.add_argument("--seed", type=int, default=0, help="training seed (evaluation seeds follow from it)")
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--eval-every", type=int, default=250)
+    p.add_argument("--eval-episodes", type=int, default=30)
+    p.add_argument("--log-freq", type=int, default=25)
+    p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
+    p.add_argument("--report-only", action="store_true", help="only redraw curves.png")
+    args = p.parse_args(argv)
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:
+        return report(out)
+    if args.steps % args.eval_every or args.eval_every % args.log_freq:
+        raise SystemExit("--steps must be a multiple of --eval-every, and --eval-every of --log-freq")
+    if args.train_arg and not args.label:
+        raise SystemExit("name a --train-arg variant with --label, so its rows are not mistaken for --method's")
+    try:
+        suite_of(args.task)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+    tree, rev = checkout(out, args.rev)
+    method = args.label or args.method
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+    data = demos_dataset(out, args.task, args.demos)
+    run_dir = out / "runs" / f"curve_{args.task}_{args.demos}_{method}_s{args.seed}_{rev}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    curves = out / "curves.jsonl"
+    done = {tuple(r[k] for k in KEY) for r in load_rows(curves)}
+    train(tree, args, data, run_dir, env)
+    logged = {r["step"]: r for r in train_rows(run_dir / "train.log")}
+    for step in range(args.eval_every, args.steps + 1, args.eval_every):
+        ident = {"task": args.task, "demos": args.demos, "method": method, "seed": args.seed, "rev": rev, "step": step}
+        if tuple(ident.values()) in done:
+            print(f"{method} @ {rev} step {step}: already in {curves.name}, skipped", flush=True)
+            continue
+        checkpoint = run_dir / "train" / "checkpoints" / f"{step:06d}" / "pretrained_model"
+        if not checkpoint.is_dir():
+            raise SystemExit(f"missing checkpoint {checkpoint}: delete {run_dir} to retrain this curve")
+        overall, eval_wall = evaluate(args, checkpoint, run_dir / f"eval_{step:06d}", env)
+        from lerobot_hep.viz.plots import wilson_interval
+
+        n, success = int(overall["n_episodes"]), float(overall["pc_success"]) / 100
+        lo, hi = wilson_interval(success * n, n)
+        log = logged.get(step, {})
+        row = {**ident, "train_wall_s": log.get("train_wall_s"), "eval_wall_s": round(eval_wall, 1),
+               "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
+               **{k: log.get(k) for k in ("keypose_error_m", "loss_high", "loss_low")}}
+        with curves.open("a") as f:  # appended only once the row is complete
+            f.write(json.dumps(row) + "\n")
+        print(f"{method} @ {rev} step {step}: success {success:.2f} [{lo:.2f}, {hi:.2f}], keypose error "
+              f"{log.get('keypose_error_m')}, train {log.get('train_wall_s')} s", flush=True)
+    report(out)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
