@@ -1,0 +1,48 @@
+"""benchmarks/diagnose_keypose.py on the synthetic pick dataset: label statistics and the per-step diagnostic rows."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.policy.synthetic_data import make_dataset
+
+spec = importlib.util.spec_from_file_location(
+    "diagnose_keypose", Path(__file__).parents[1] / "benchmarks" / "diagnose_keypose.py"
+)
+diagnose = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(diagnose)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data") / "synthetic"
+    make_dataset(root, episodes=2, num_points=128)
+    return root
+
+
+def test_label_statistics_find_the_ambiguous_closed_loop_labels(dataset):
+    policy, ds, _ = diagnose.build_policy(dataset, diagnose.REPO / "configs" / "hep_cpu.json", {"num_points": 128})
+    stats = diagnose.label_statistics(policy, ds, iou_threshold=0.9)
+    # every synthetic episode shows one static cloud for its 30 frames: all pairs are near-identical, and the pairs
+    # that straddle a keyframe carry labels more than one voxel apart
+    assert stats["frames"] == 60 and stats["near_identical_pairs"] == 2 * 30 * 29 // 2
+    assert 0 < stats["near_identical_pairs_with_labels_over_one_voxel_apart"] < stats["near_identical_pairs"]
+    assert stats["labels_outside_box"] == 0 and stats["keyframes_per_episode"] == 4.0
+
+
+def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
+    out = tmp_path / "diag.jsonl"
+    diagnose.main(["--root", str(dataset), "--steps", "3", "--every", "1", "--batch-size", "4", "--no-labels",
+                   "--set", "num_points=128", "--set", "scheduler_warmup_steps=1", "--out", str(out)])
+    rows = [json.loads(s) for s in out.read_text().splitlines()]
+    assert rows[0]["settings"] == {"num_points": 128, "scheduler_warmup_steps": 1}
+    steps = [r for r in rows if "step" in r]
+    assert [r["step"] for r in steps] == [1, 2, 3]
+    assert steps[0]["lr"] == [0.0] and steps[1]["lr"][0] > 0  # the schedule actually applied
+    keys = {"lr", "loss_high", "loss_low", "keypose_error_m", "logit_margin", "head_weight_norm", "grad_norm/head",
+            "grad_norm/unet_body", "grad_norm/stacked_voxels", "grad_norm/low_level", "grad_norm/total"}
+    assert keys <= set(steps[0])
+    assert steps[0]["head_weight_norm"] == 0.0 and steps[2]["head_weight_norm"] > 0  # zero-initialised, then trained
+    assert steps[0]["grad_norm/head"] > 0 and steps[0]["grad_norm/low_level"] > 0
