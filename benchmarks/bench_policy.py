@@ -1,6 +1,6 @@
 """Speed of HEP's building blocks and of the whole policy, with LeRobot's diffusion policy as the baseline.
 
-Prints, for the CPU preset (configs/hep_cpu.json) and the paper config (HEPConfig defaults):
+Prints, for the CPU preset (lerobot_hep/configs/hep_cpu.json) and the paper config (HEPConfig defaults):
   voxelization ms for 4k / 16k / 64k points, training ms per sample (batch 16 forward + backward + AdamW step),
   inference ms per chunk with DDPM-100 and with the fast sampler (DDIM-10),
 and the same training / inference figures for LeRobot's ``diffusion`` policy (its default network, one 120x160
@@ -24,8 +24,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 
 from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.voxelize import voxelize
-
-ROOT = Path(__file__).resolve().parents[1]
+from lerobot_hep.presets import preset_path
 
 
 def timed(fn, repeats: int, device: str, warmup: bool = True) -> float:
@@ -53,7 +52,7 @@ def random_cloud(batch: int, n: int, config: HEPConfig, device: str) -> torch.Te
 def hep_config(preset: str, device: str, **overrides) -> HEPConfig:
     fields = {}
     if preset == "cpu":
-        fields = json.loads((ROOT / "configs" / "hep_cpu.json").read_text())["policy"]
+        fields = json.loads(preset_path("hep_cpu").read_text())["policy"]
         fields.pop("type")
     fields.update(device=device, **overrides)
     n = fields.get("num_points", 4096)

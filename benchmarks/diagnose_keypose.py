@@ -3,7 +3,7 @@
     python benchmarks/diagnose_keypose.py --root benchmarks/results/data/reach_target_10 --steps 600 \
         --out benchmarks/results/diagnose/reach_target.jsonl [--set unet_widths=[4,8,16] --set optimizer_lr=1e-3]
 
-Trains the CPU preset (``configs/hep_cpu.json`` with ``--set`` overrides, JSON values) the way ``lerobot-train``
+Trains the CPU preset (``lerobot_hep/configs/hep_cpu.json`` with ``--set`` overrides, JSON values) the way ``lerobot-train``
 does (the preset's AdamW, warm-up + cosine schedule over ``--steps``, gradient clipping) and every ``--every``
 steps appends a row with:
 
@@ -38,8 +38,7 @@ from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 from lerobot_hep.policy.voxelize import voxel_index
-
-REPO = Path(__file__).resolve().parents[1]
+from lerobot_hep.presets import preset_path
 
 
 def build_policy(root: Path, preset: Path, overrides: dict) -> tuple[HEPPolicy, LeRobotDataset, object]:
@@ -121,7 +120,7 @@ def grad_norm(params) -> float:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--root", type=Path, required=True, help="LeRobotDataset root (e.g. from lerobot_hep.sim.generate)")
-    p.add_argument("--preset", type=Path, default=REPO / "configs" / "hep_cpu.json")
+    p.add_argument("--preset", type=Path, default=preset_path("hep_cpu"))
     p.add_argument("--set", action="append", default=[], metavar="FIELD=JSON", help="HEPConfig override")
     p.add_argument("--steps", type=int, default=600)
     p.add_argument("--every", type=int, default=25)

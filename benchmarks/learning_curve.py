@@ -84,7 +84,7 @@ def train(tree: Path, args, data: Path, run_dir: Path, env: dict) -> None:
         shutil.rmtree(run_dir / "train", ignore_errors=True)  # died before its first checkpoint
         (run_dir / "train.log").unlink(missing_ok=True)
         _, preset, *_ = SUITES[suite_of(args.task)]
-        preset = tree / preset.relative_to(REPO)
+        preset = tree / "configs" / preset.name  # that revision's preset (configs/ links to lerobot_hep/configs/)
         cmd = [console_script("lerobot-train"), f"--config_path={preset}", *HEP_METHODS[args.method],
                *args.train_arg, f"--dataset.repo_id=local/{args.task}_{args.demos}", f"--dataset.root={data}",
                f"--output_dir={run_dir / 'train'}", f"--job_name=curve_{args.task}", f"--seed={args.seed}", *common]

@@ -6,7 +6,7 @@
     python benchmarks/run_grid.py --report-only --out benchmarks/results
 
 Meta-World tasks (``reach-v3``, ``push-v3``, ...; ``lerobot_hep.metaworld``) run the same way: their demos come
-from Meta-World's scripted policies (``generate --suite metaworld``), HEP uses ``configs/hep_metaworld_cpu.json``,
+from Meta-World's scripted policies (``generate --suite metaworld``), HEP uses ``lerobot_hep/configs/hep_metaworld_cpu.json``,
 the diffusion baseline sees ``observation.images.corner2``, and ``lerobot-eval --env.type=hep_metaworld`` judges by
 Meta-World's success flag with ``MW_EPISODE_LENGTH``-step episodes. Each suite gets its own table and plot.
 
@@ -33,6 +33,7 @@ from pathlib import Path
 
 from lerobot_hep.commands import console_script, run_stage
 from lerobot_hep.metaworld.constants import TASK_NAMES as METAWORLD_TASKS
+from lerobot_hep.presets import preset_path
 from lerobot_hep.sim.registration import TASK_NAMES as SIM_TASKS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,14 +42,14 @@ REPO = Path(__file__).resolve().parents[1]
 MW_EPISODE_LENGTH = 150
 # Per suite: the env type lerobot-eval builds, HEP's CPU preset, extra lerobot-eval arguments and the table heading.
 SUITES = {
-    "sim": ("hep_sim", REPO / "configs" / "hep_cpu.json", [], "UR5e suite (`hep_sim`)"),
-    "metaworld": ("hep_metaworld", REPO / "configs" / "hep_metaworld_cpu.json",
+    "sim": ("hep_sim", preset_path("hep_cpu"), [], "UR5e suite (`hep_sim`)"),
+    "metaworld": ("hep_metaworld", preset_path("hep_metaworld_cpu"),
                   [f"--env.episode_length={MW_EPISODE_LENGTH}"], "Meta-World (`hep_metaworld`)"),
 }
 EVAL_SEED0 = 100_000  # demos use seeds 0.. (plus retries of failed ones); far below this
 BATCH_SIZE = 16  # hep_cpu.json's batch size, used for every method
 
-# HEP variants: overrides on top of configs/hep_cpu.json; the ablations in the paper's order (best first).
+# HEP variants: overrides on top of lerobot_hep/configs/hep_cpu.json; the ablations in the paper's order (best first).
 HEP_METHODS = {
     "hep": [],
     "hep_open_loop": ["--policy.control_mode=open_loop"],

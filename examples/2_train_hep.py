@@ -3,7 +3,7 @@
     python examples/1_generate_demos.py --task pick_lift --episodes 10 --root outputs/examples/demos
     python examples/2_train_hep.py --root outputs/examples/demos --steps 300 --output outputs/examples/hep
 
-The policy settings come from the CPU preset ``configs/hep_cpu.json`` (16^3 grid, C4, DDIM-10); the paper-size
+The policy settings come from the CPU preset ``lerobot_hep/configs/hep_cpu.json`` (16^3 grid, C4, DDIM-10); the paper-size
 defaults are ``HEPConfig()``'s. The loss is ``L_high`` (cross-entropy of the keypose voxel) + ``L_low`` (the
 diffusion noise-prediction loss in the keypose's frame); both are printed. The saved folder loads with
 ``HEPPolicy.from_pretrained`` and LeRobot's ``make_pre_post_processors`` (see ``3_evaluate_hep.py``).
@@ -24,8 +24,7 @@ from tqdm import tqdm
 from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
-
-CPU_PRESET = Path(__file__).resolve().parents[1] / "configs" / "hep_cpu.json"
+from lerobot_hep.presets import preset_path
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -39,7 +38,7 @@ def main(argv: list[str] | None = None) -> None:
 
     dataset = LeRobotDataset("local/demos", root=args.root)
     features = dataset_to_policy_features(dataset.meta.features)
-    preset = {k: v for k, v in json.loads(CPU_PRESET.read_text())["policy"].items() if k != "type"}
+    preset = {k: v for k, v in json.loads(preset_path("hep_cpu").read_text())["policy"].items() if k != "type"}
     preset["num_points"] = features["observation.point_cloud"].shape[0]  # the dataset's cloud size
     config = HEPConfig(
         input_features={k: f for k, f in features.items() if f.type is not FeatureType.ACTION},

@@ -20,9 +20,7 @@ import time
 from pathlib import Path
 
 from .commands import console_script, run_stage
-
-REPO = Path(__file__).resolve().parents[1]
-CPU_PRESET = REPO / "configs" / "hep_cpu.json"
+from .presets import preset_path
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -36,8 +34,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=1000, help="first evaluation seed (demos use seeds from 0)")
     parser.add_argument("--fresh", action="store_true", help="delete previous outputs first")
     args = parser.parse_args(argv)
-    if not CPU_PRESET.exists():
-        raise SystemExit(f"the CPU preset {CPU_PRESET} is missing: run the quickstart from a checkout of lerobot-hep")
     out = args.output.resolve()
     if args.fresh and out.exists():
         shutil.rmtree(out)
@@ -64,7 +60,7 @@ def main(argv: list[str] | None = None) -> None:
         else:
             if train_dir.exists():  # a run that died before its first checkpoint: nothing to resume
                 shutil.rmtree(train_dir)
-            cmd = [console_script("lerobot-train"), f"--config_path={CPU_PRESET}", f"--dataset.repo_id=local/{args.task}",
+            cmd = [console_script("lerobot-train"), f"--config_path={preset_path('hep_cpu')}", f"--dataset.repo_id=local/{args.task}",
                    f"--dataset.root={data}", f"--output_dir={train_dir}", f"--job_name=hep_{args.task}", *common]
         run_stage(cmd, log)
     checkpoint = last / "pretrained_model"

@@ -3,12 +3,18 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
+import pytest
+
+from lerobot_hep.presets import preset_path
+
+REPO = Path(__file__).resolve().parents[1]
 HEAVY = ("escnn", "mujoco", "pyrealsense2", "rtde_control", "rtde_receive", "pyspacemouse", "rerun")
 
 
-def run_python(code: str) -> str:
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+def run_python(code: str, cwd=None) -> str:
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=cwd)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc.stdout
 
@@ -35,3 +41,17 @@ def test_lerobot_train_help_lists_hep():
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "hep" in proc.stdout
+
+
+def test_presets_ship_inside_the_package(tmp_path):
+    """Found through importlib.resources from any directory; the checkout's ``configs/`` links to the same files."""
+    out = run_python("import json\nfrom lerobot_hep.presets import preset_names, preset_path\n"
+                     "print(json.dumps({n: str(preset_path(n)) for n in preset_names()}))", cwd=tmp_path)
+    paths = {name: Path(p) for name, p in json.loads(out.strip().splitlines()[-1]).items()}
+    assert set(paths) == {"hep_cpu", "hep_metaworld_cpu"}
+    for name, path in paths.items():
+        assert json.loads(path.read_text())["policy"]["type"] == "hep"
+        assert (REPO / "configs" / f"{name}.json").samefile(path)
+        assert preset_path(f"{name}.json") == preset_path(name)
+    with pytest.raises(FileNotFoundError, match="hep_cpu"):
+        preset_path("hep_gpu")

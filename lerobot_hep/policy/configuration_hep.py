@@ -8,7 +8,7 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, and the keypose head's training (``keypose_logit_scale``,
 ``keypose_target_sigma``, ``keypose_gripper_input``; ``benchmarks/diagnose_keypose.py`` measures them). The
-defaults are GPU settings; ``configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart.
+defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart.
 """
 
 from __future__ import annotations
