@@ -24,6 +24,14 @@ from .geometry import POSE_LAYOUTS, PoseLayout
 from .keyframes import KeyframeRule
 
 CONTROL_MODES = ("open_loop", "closed_loop")
+# The one normalization HEP runs (docs/design.md, "Equivariance-safe normalization"). MEAN_STD is only the mechanism:
+# processor_hep.equivariant_normalization_stats gives it mean 0 / std 1 for xyz and rotation and a min-max scaling
+# for the gripper, and the point cloud (a STATE feature to LeRobot) gets no stats, so it passes through unchanged.
+SUPPORTED_NORMALIZATION = {
+    "VISUAL": NormalizationMode.IDENTITY,
+    "STATE": NormalizationMode.MEAN_STD,
+    "ACTION": NormalizationMode.MEAN_STD,
+}
 
 
 @PreTrainedConfig.register_subclass("hep")
@@ -93,14 +101,8 @@ class HEPConfig(PreTrainedConfig):
     keyframe_stable_steps: int = 2  # steps the gripper must be unchanged before a pause counts
     keyframe_min_gap: int = 4  # steps after a keyframe in which a pause is not a new keyframe
 
-    # --- Normalization: xyz stays metric (Frame Transfer centres it), gripper min-max from dataset stats -------------
-    normalization_mapping: dict[str, NormalizationMode] = field(
-        default_factory=lambda: {
-            "VISUAL": NormalizationMode.IDENTITY,
-            "STATE": NormalizationMode.MEAN_STD,
-            "ACTION": NormalizationMode.MEAN_STD,
-        }
-    )
+    # --- Normalization: fixed; only the gripper is scaled (SUPPORTED_NORMALIZATION; other mappings are refused) -----
+    normalization_mapping: dict[str, NormalizationMode] = field(default_factory=lambda: dict(SUPPORTED_NORMALIZATION))
 
     # --- Optimisation presets --------------------------------------------------------------------------------------
     optimizer_lr: float = 1e-4  # AdamW learning rate (paper)
@@ -117,6 +119,13 @@ class HEPConfig(PreTrainedConfig):
             raise ValueError(f"control_mode must be one of {CONTROL_MODES}, got {self.control_mode!r}")
         if self.action_layout not in POSE_LAYOUTS:
             raise ValueError(f"action_layout must be one of {sorted(POSE_LAYOUTS)}, got {self.action_layout!r}")
+        if dict(self.normalization_mapping) != SUPPORTED_NORMALIZATION:
+            raise ValueError(
+                f"HEP's normalization is fixed: normalization_mapping must be {_mapping_str(SUPPORTED_NORMALIZATION)}, "
+                f"got {_mapping_str(self.normalization_mapping)}. Positions and rotation entries stay metric and only "
+                "the gripper is min-max scaled (MEAN_STD with stats from equivariant_normalization_stats); a per-axis "
+                "normalization of x and y would break the policy's rotation equivariance about z"
+            )
         if self.n_action_steps is None:
             self.n_action_steps = self.horizon if self.control_mode == "open_loop" else self.horizon // 2
         if not 1 <= self.n_action_steps <= self.horizon:
@@ -219,3 +228,7 @@ class HEPConfig(PreTrainedConfig):
             raise ValueError(f"HEP needs an '{ACTION}' output feature; got outputs {sorted(self.output_features)}")
         if tuple(action.shape) != (dim,):
             raise ValueError(f"'{ACTION}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(action.shape)}")
+
+
+def _mapping_str(mapping: dict) -> str:
+    return "{" + ", ".join(f"{k}: {getattr(v, 'value', v)}" for k, v in mapping.items()) + "}"

@@ -1,9 +1,9 @@
 import pytest
 import torch
-from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.processor import TransitionKey
 
-from lerobot_hep.policy.configuration_hep import HEPConfig
+from lerobot_hep.policy.configuration_hep import SUPPORTED_NORMALIZATION, HEPConfig
 from lerobot_hep.policy.processor_hep import HEPPointCloudProcessorStep, make_hep_pre_post_processors
 
 WS_MIN, WS_MAX = (0.3, -0.2, -0.02), (0.7, 0.2, 0.38)
@@ -107,3 +107,25 @@ def test_config_defaults_and_checks():
         config(control_mode="sometimes")
     with pytest.raises(ValueError, match="group_order"):
         config(group_order=0)
+
+
+@pytest.mark.parametrize(
+    "mapping",
+    [
+        {"VISUAL": "IDENTITY", "STATE": "MIN_MAX", "ACTION": "MEAN_STD"},  # per-axis x/y scaling
+        {"VISUAL": "IDENTITY", "STATE": "MEAN_STD", "ACTION": "QUANTILES"},
+        {"STATE": "MEAN_STD", "ACTION": "MEAN_STD"},
+    ],
+)
+def test_only_the_equivariant_normalization_is_accepted(mapping):
+    with pytest.raises(ValueError, match="break the policy's rotation equivariance"):
+        config(normalization_mapping=mapping)
+
+
+def test_supported_normalization_survives_a_save_and_load(tmp_path):
+    c = config(normalization_mapping={"VISUAL": "IDENTITY", "STATE": "MEAN_STD", "ACTION": "MEAN_STD"})
+    assert c.normalization_mapping == SUPPORTED_NORMALIZATION
+    c._save_pretrained(tmp_path)
+    loaded = PreTrainedConfig.from_pretrained(tmp_path)
+    assert loaded.normalization_mapping == SUPPORTED_NORMALIZATION
+    assert all(isinstance(v, NormalizationMode) for v in loaded.normalization_mapping.values())
