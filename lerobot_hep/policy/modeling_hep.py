@@ -67,6 +67,8 @@ class HEPPolicy(PreTrainedPolicy):
             OBS_STATE: deque(maxlen=self.config.n_state_history),
             ACTION: deque(maxlen=self.config.n_action_steps),
         }
+        self._last_keypose_logits: Tensor | None = None
+        self.last_keypose: Tensor | None = None  # (B, 3) t_high of the last planned chunk
 
     def use_keyframes_from(self, root: str | Path) -> None:
         """Train on the dataset at ``root`` (a LeRobot dataset root); lerobot-train sets this via ``dataset_meta``."""
@@ -103,7 +105,10 @@ class HEPPolicy(PreTrainedPolicy):
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         states = self._states(batch)
-        actions, _ = self.model.generate(batch[OBS_POINT_CLOUD], states, noise=noise)
+        logits = self._keypose_logits(batch, states)
+        keypose = self.model.keypose(logits)
+        actions, _ = self.model.generate(batch[OBS_POINT_CLOUD], states, noise=noise, keypose=keypose)
+        self._last_keypose_logits, self.last_keypose = logits, keypose
         return actions[:, : self.config.n_action_steps]
 
     @torch.no_grad()
@@ -122,12 +127,19 @@ class HEPPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def keypose_heatmap(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, G, G, G)`` keypose probabilities over the workspace grid, indexed (x, y, z) (for visualization)."""
-        logits = self._keypose_logits(batch)
-        return logits.flatten(1).softmax(-1).reshape(logits.shape)
+        return _heatmap(self._keypose_logits(batch))
+
+    @property
+    def last_keypose_heatmap(self) -> Tensor | None:
+        """The heatmap of the last chunk :meth:`predict_action_chunk` planned (its ``t_high`` is ``last_keypose``);
+        None before the first plan after :meth:`reset`."""
+        return None if self._last_keypose_logits is None else _heatmap(self._last_keypose_logits)
 
     # --- helpers -----------------------------------------------------------------------------------------------------
-    def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
-        state = self._states(batch)[:, -1] if self.config.keypose_gripper_input else None
+    def _keypose_logits(self, batch: dict[str, Tensor], states: Tensor | None = None) -> Tensor:
+        state = None
+        if self.config.keypose_gripper_input:
+            state = (self._states(batch) if states is None else states)[:, -1]
         return self.model.keypose_logits(batch[OBS_POINT_CLOUD], state)
 
     def _states(self, batch: dict[str, Tensor]) -> Tensor:
@@ -154,6 +166,11 @@ class HEPPolicy(PreTrainedPolicy):
     def _normalize(self, poses: Tensor, key: str) -> Tensor:
         stats = self._target_stats[key]
         return (poses - stats["mean"]) / stats["std"]
+
+
+def _heatmap(logits: Tensor) -> Tensor:
+    """``(B, G, G, G)`` logits -> probabilities (softmax over the whole grid)."""
+    return logits.flatten(1).softmax(-1).reshape(logits.shape)
 
 
 def _state_history(state: Tensor) -> Tensor:

@@ -12,12 +12,12 @@ processors and success counting are exactly lerobot-eval's; ``eval_info.json`` g
 is recorded.
 
 The policy never imports this package: :class:`PolicyRecorder` observes one policy *instance* by wrapping its
-``reset``, ``select_action``, ``predict_action_chunk`` and ``model.keypose_logits`` attributes (the class is left
-untouched, :meth:`PolicyRecorder.detach` restores the instance). It logs, on the ``frame`` timeline (plus
-``episode`` and ``step``), what the policy was given (cloud after the preprocessor's crop, end-effector pose,
-images) and, at every replanning step, the heatmap the high level computed for that very plan (the logits are
-captured, not recomputed), the keypose, and the predicted chunk after the postprocessor. At each episode end the
-keyframes of the executed trajectory are logged.
+public ``reset``, ``select_action`` and ``predict_action_chunk`` methods (the class is left untouched,
+:meth:`PolicyRecorder.detach` restores the instance). It logs, on the ``frame`` timeline (plus ``episode`` and
+``step``), what the policy was given (cloud after the preprocessor's crop, end-effector pose, images) and, at every
+replanning step, the heatmap the high level computed for that very plan (``policy.last_keypose_heatmap``, not
+recomputed), the keypose (``policy.last_keypose``), and the predicted chunk after the postprocessor. At each
+episode end the keyframes of the executed trajectory are logged.
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ class PolicyRecorder:
 
     Args:
         rec: the ``rerun.RecordingStream``.
-        policy: a :class:`~lerobot_hep.policy.modeling_hep.HEPPolicy` (anything with the same methods and a
-            ``model.keypose_logits`` / ``model.keypose``).
+        policy: a :class:`~lerobot_hep.policy.modeling_hep.HEPPolicy` (anything with the same methods and the
+            ``last_keypose_heatmap`` / ``last_keypose`` of its last plan).
         postprocessor: the policy's output pipeline; applied to the logged chunk and actions (gripper in [0, 1]).
         env_index: which batch element is logged.
         log_observations: log the policy's input at every ``select_action`` and the executed path's keyframes at
@@ -75,7 +75,6 @@ class PolicyRecorder:
         self._states: list[np.ndarray] = []
         self._actions: list[np.ndarray] = []
         self.last_keyframes: list[int] = []
-        self._logits = None
         self._originals: dict[str, Any] = {}
 
     # --- attach / detach ---------------------------------------------------------------------------------------------
@@ -84,9 +83,7 @@ class PolicyRecorder:
             return self
         p = self.policy
         self._originals = {name: getattr(p, name) for name in _WRAPPED}
-        self._originals["keypose_logits"] = p.model.keypose_logits
         p.reset, p.select_action, p.predict_action_chunk = self._reset, self._select_action, self._predict_action_chunk
-        p.model.keypose_logits = self._keypose_logits
         return self
 
     def detach(self) -> None:
@@ -95,7 +92,6 @@ class PolicyRecorder:
         self.finish_episode()
         for name in _WRAPPED:
             self.policy.__dict__.pop(name, None)  # the class's methods show through again
-        self.policy.model.__dict__.pop("keypose_logits", None)
         self._originals = {}
 
     def __enter__(self) -> PolicyRecorder:
@@ -126,13 +122,9 @@ class PolicyRecorder:
         return self._originals["reset"]()
 
     # --- wrapped methods -----------------------------------------------------------------------------------------
-    def _keypose_logits(self, cloud, state=None):
-        logits = self._originals["keypose_logits"](cloud, state)
-        self._logits = logits.detach()
-        return logits
-
-    def _row(self, x):
-        x = rl._np(x)
+    def _row(self, x) -> np.ndarray:
+        """The logged batch element of a tensor or array, as numpy."""
+        x = x.detach().cpu().float().numpy() if hasattr(x, "detach") else np.asarray(x)
         return x[self.env_index] if x.ndim >= 2 else x
 
     def _post(self, action):
@@ -162,14 +154,11 @@ class PolicyRecorder:
     def _predict_action_chunk(self, batch, *args, **kwargs):
         import torch
 
-        self._logits = None
         chunk = self._originals["predict_action_chunk"](batch, *args, **kwargs)
-        if self._logits is not None:
-            logits = self._logits
-            heat = logits.flatten(1).softmax(-1).reshape(logits.shape)
-            keypose = self.policy.model.keypose(logits)
+        heat = self.policy.last_keypose_heatmap
+        if heat is not None:
             vox = rl.log_heatmap(self.rec, self._row(heat), self.workspace_min, self.workspace_max,
-                                 keypose=self._row(keypose), **self.heatmap_kwargs)
+                                 keypose=self._row(self.policy.last_keypose), **self.heatmap_kwargs)
             self.heatmaps.append(vox)
         steps = torch.stack([self._post(chunk[:, i]) for i in range(chunk.shape[1])], dim=1)
         rl.log_action_chunk(self.rec, self._row(steps))

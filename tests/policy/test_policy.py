@@ -221,6 +221,25 @@ def test_select_action_queue_and_reset():
     assert len(policy._queues["action"]) == 0 and len(policy._queues["observation.state"]) == 0
 
 
+@pytest.mark.parametrize("gripper_input", [False, True])
+def test_last_plan_keeps_the_heatmap_and_keypose_it_used(gripper_input):
+    policy = HEPPolicy(make_config(keypose_gripper_input=gripper_input)).eval()
+    cloud, states = block_scenes()
+    batch = {"observation.point_cloud": cloud, "observation.state": states}
+    noise = torch.randn(2, policy.config.horizon, 10)
+    assert policy.last_keypose_heatmap is None
+    torch.manual_seed(0)
+    chunk = policy.predict_action_chunk(batch, noise=noise)
+    torch.manual_seed(0)  # the same voxelizer draws: the plan is what the model's own generate() gives
+    actions, keypose = policy.model.generate(cloud, states, noise=noise)
+    torch.testing.assert_close(chunk, actions[:, : policy.config.n_action_steps])
+    torch.testing.assert_close(policy.last_keypose, keypose)
+    torch.manual_seed(0)
+    torch.testing.assert_close(policy.last_keypose_heatmap, policy.keypose_heatmap(batch))
+    policy.reset()
+    assert policy.last_keypose_heatmap is None and policy.last_keypose is None
+
+
 @pytest.mark.parametrize(
     "ablation",
     [dict(use_equivariance=False), dict(use_frame_transfer=False), dict(use_stacked_voxels=False),
