@@ -95,7 +95,7 @@ class HEPConfig(PreTrainedConfig):
     clip_sample: bool = True  # clip denoised samples to +-clip_sample_range
     clip_sample_range: float = 5.0  # generous: keypose-frame targets far from the keypose exceed 1
 
-    # --- Keyframe discovery (PerAct rule, FIELD_NOTES section 5) ---------------------------------------------------
+    # --- Keyframe discovery (PerAct's rule; docs/design.md, "Keyframes") -------------------------------------------
     keyframe_gripper_threshold: float = 0.5  # gripper command above this is "closed"
     keyframe_still_tolerance: float = 2e-3  # metres per step below which the arm is at rest
     keyframe_stable_steps: int = 2  # steps the gripper must be unchanged before a pause counts

@@ -1,7 +1,7 @@
 """Keyframe discovery and the per-frame training targets of HEP's two control modes.
 
 A keyframe is a step where the gripper opens or closes, or where the arm comes to rest with a stable gripper
-(PerAct's ``keypoint_discovery`` rule, FIELD_NOTES section 5), plus the last step of the episode.
+(PerAct's ``keypoint_discovery`` rule; docs/design.md, "Keyframes"), plus the last step of the episode.
 
 * closed loop: at step ``t`` the high level predicts the translation of the next keyframe ``k > t`` and the low level
   the next ``horizon`` actions (edge-padded at the episode end), both expressed in that keyframe's frame;

@@ -214,7 +214,7 @@ class HEPModel(nn.Module):
     """The two agents. All positions are metres in the robot-base frame unless a docstring says otherwise.
 
     Checkpoints hold parameters and normalisation statistics only, identical in train and eval mode; loading
-    weights while in eval mode re-expands escnn's cached filters (FIELD_NOTES section 3).
+    weights while in eval mode re-expands escnn's cached filters (docs/design.md, "escnn's eval-mode filter cache").
     """
 
     def __init__(self, config: HEPConfig):

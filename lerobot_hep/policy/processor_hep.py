@@ -5,10 +5,11 @@ Input:  rename -> add batch dim -> point-cloud step (validate, crop to the works
 The standard steps keep their registry names (``rename_observations_processor``, ``device_processor``,
 ``normalizer_processor``, ``unnormalizer_processor``) so lerobot-eval and fine-tuning overrides find them.
 
-Normalization keeps the T(3) x SO(2) symmetry (FIELD_NOTES section 4): positions and rotation entries stay as they
-are (metric; Frame Transfer centres positions on the keypose inside the model and ``translation_scale`` scales them,
-one scalar for all axes), only the invariant gripper entry is min-max scaled to [-1, 1] from the dataset stats.
-A per-axis min-max on x and y would break rotation equivariance.
+Normalization keeps the T(3) x SO(2) symmetry (docs/design.md, "Equivariance-safe normalization"): positions and
+rotation entries stay as they are (metric; Frame Transfer centres positions on the keypose inside the model and
+``translation_scale`` scales them, one scalar for all axes), only the invariant gripper entry is min-max scaled to
+[-1, 1] from the dataset stats. A per-axis min-max on x and y would break rotation equivariance, so
+``HEPConfig.normalization_mapping`` accepts only the MEAN_STD mapping these stats are built for.
 """
 
 from __future__ import annotations

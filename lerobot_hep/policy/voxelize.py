@@ -170,8 +170,8 @@ def voxelize(
 def xyz_grid_to_escnn(grid: Tensor) -> Tensor:
     """Dense grid ``(..., X, Y, Z)`` (indexed ``[..., ix, iy, iz]``) -> escnn's ``(..., -Z, -Y, X)`` layout.
 
-    escnn's 3-D gspaces read the last three axes as ``(-z, -y, x)`` (FIELD_NOTES section 3); without this the
-    irrep(1) channels would rotate opposite to the scene.
+    escnn's 3-D gspaces read the last three axes as ``(-z, -y, x)`` (docs/design.md, "Axis order of 3-D grids");
+    without this the irrep(1) channels would rotate opposite to the scene.
     """
     return grid.flip(-1, -2).permute(*range(grid.dim() - 3), -1, -2, -3)
 
