@@ -3,10 +3,11 @@
 # Extra arguments go to pytest (e.g. `bash scripts/test.sh tests/policy -k equivariance`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+VENV="${HEP_VENV:-$PWD/.venv}"  # as in scripts/setup.sh
 bash scripts/setup.sh
 export HF_HUB_OFFLINE=1 MUJOCO_GL="${MUJOCO_GL:-egl}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-2}"
 set +e
-.venv/bin/python -m pytest "${@:-tests}"
+"$VENV"/bin/python -m pytest "${@:-tests}"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then
