@@ -3,9 +3,9 @@
     python benchmarks/diagnose_keypose.py --root benchmarks/results/data/reach_target_10 --steps 600 \
         --out benchmarks/results/diagnose/reach_target.jsonl [--set unet_widths=[4,8,16] --set optimizer_lr=1e-3]
 
-Trains the CPU preset (``lerobot_hep/configs/hep_cpu.json`` with ``--set`` overrides, JSON values) the way ``lerobot-train``
-does (the preset's AdamW, warm-up + cosine schedule over ``--steps``, gradient clipping) and every ``--every``
-steps appends a row with:
+Trains the CPU preset (``lerobot_hep/configs/hep_cpu.json`` with ``--set`` overrides, JSON values) the way
+``lerobot-train`` does (the preset's AdamW, warm-up + cosine schedule over ``--steps``, gradient clipping) and every
+``--every`` steps appends a row with:
 
 * ``lr``: the learning rate actually applied at that step (per parameter group);
 * ``loss_high``, ``loss_low``, ``keypose_error_m`` (training batch);
@@ -126,7 +126,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--every", type=int, default=25)
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--iou", type=float, default=0.9, help="occupancy IoU above which two clouds count as near-identical")
+    p.add_argument("--iou", type=float, default=0.9,
+                   help="occupancy IoU above which two clouds count as near-identical")
     p.add_argument("--no-labels", action="store_true", help="skip the label statistics")
     p.add_argument("--high-only", action="store_true", help="train the high level alone (L_high; twice as fast)")
     p.add_argument("--out", type=Path, required=True, help="JSON-lines output (overwritten)")

@@ -32,9 +32,8 @@ import sys
 import time
 from pathlib import Path
 
-from run_grid import EVAL_SEED0, HEP_METHODS, SUITES, demos_dataset, load_rows, suite_of
-
 from lerobot_hep.commands import console_script, run_stage
+from run_grid import EVAL_SEED0, HEP_METHODS, SUITES, demos_dataset, load_rows, suite_of
 
 REPO = Path(__file__).resolve().parents[1]
 KEY = ("task", "demos", "method", "seed", "rev", "step")
@@ -142,7 +141,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(str(e)) from None
     tree, rev = checkout(out, args.rev)
     method = args.label or args.method
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+    pythonpath = os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env = {**os.environ, "PYTHONPATH": pythonpath}
     data = demos_dataset(out, args.task, args.demos)
     run_dir = out / "runs" / f"curve_{args.task}_{args.demos}_{method}_s{args.seed}_{rev}"
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,7 @@ from pathlib import Path
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from bench_policy import hep_config, random_cloud  # noqa: I001 (benchmarks/ is the script's directory)
+from bench_policy import hep_config, random_cloud  # benchmarks/, the script's directory
 from lerobot_hep.policy.modeling_hep import HEPModel
 
 

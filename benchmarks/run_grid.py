@@ -6,9 +6,10 @@
     python benchmarks/run_grid.py --report-only --out benchmarks/results
 
 Meta-World tasks (``reach-v3``, ``push-v3``, ...; ``lerobot_hep.metaworld``) run the same way: their demos come
-from Meta-World's scripted policies (``generate --suite metaworld``), HEP uses ``lerobot_hep/configs/hep_metaworld_cpu.json``,
-the diffusion baseline sees ``observation.images.corner2``, and ``lerobot-eval --env.type=hep_metaworld`` judges by
-Meta-World's success flag with ``MW_EPISODE_LENGTH``-step episodes. Each suite gets its own table and plot.
+from Meta-World's scripted policies (``generate --suite metaworld``), HEP uses
+``lerobot_hep/configs/hep_metaworld_cpu.json``, the diffusion baseline sees ``observation.images.corner2``, and
+``lerobot-eval --env.type=hep_metaworld`` judges by Meta-World's success flag with ``MW_EPISODE_LENGTH``-step
+episodes. Each suite gets its own table and plot.
 
 Generalization rows: ``--object-yaw-range 0,90`` and/or ``--spawn-region X0,Y0,X1,Y1`` restrict where the demos'
 objects are placed; evaluation always uses the task's full range. Such rows carry ``train_range`` (``"full"``
@@ -16,9 +17,9 @@ otherwise) and get their own columns; the one-shot case is ``--demos 1``.
 
 Each finished row is appended to ``<out>/grid.jsonl``; rows already there are skipped, so an interrupted grid is
 resumed by rerunning the same command (the interrupted row is redone from scratch). Demo datasets are cached under
-``<out>/data/<task>_<demos>`` (demo seeds from 0, the suite's video camera stored for the diffusion baseline); evaluation
-uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same ``--steps``
-and batch size. ``wall_s`` is training + evaluation time (demo generation is cached and excluded).
+``<out>/data/<task>_<demos>`` (demo seeds from 0, the suite's video camera stored for the diffusion baseline);
+evaluation uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same
+``--steps`` and batch size. ``wall_s`` is training + evaluation time (demo generation is cached and excluded).
 Afterwards ``<out>/grid.md`` (Wilson 95 % intervals) and ``<out>/success_vs_demos.png`` are written.
 """
 
@@ -84,7 +85,8 @@ def suite_of(task: str) -> str:
 
 def train_range(yaw_range: str | None, region: str | None) -> str:
     """Row label of the demos' placement range: ``"full"``, ``"yaw0:90"``, ``"xy0.38:-0.12:0.5:0.12"`` or both."""
-    parts = [f"yaw{yaw_range.replace(',', ':')}" if yaw_range else "", f"xy{region.replace(',', ':')}" if region else ""]
+    parts = [f"yaw{yaw_range.replace(',', ':')}" if yaw_range else "",
+             f"xy{region.replace(',', ':')}" if region else ""]
     return "+".join(p for p in parts if p) or "full"
 
 
@@ -121,8 +123,9 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
                f"--steps={steps}", f"--save_freq={steps}", f"--log_freq={max(1, min(50, steps // 10))}",
                f"--seed={seed}", "--wandb.enable=false"], row_dir / "train.log")
     run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
-               f"--env.task={task}", *eval_args, f"--eval.n_episodes={episodes}", f"--eval.batch_size={min(2, episodes)}",
-               f"--seed={EVAL_SEED0 + 1000 * seed}", f"--output_dir={row_dir / 'eval'}", "--policy.device=cpu"],
+               f"--env.task={task}", *eval_args, f"--eval.n_episodes={episodes}",
+               f"--eval.batch_size={min(2, episodes)}", f"--seed={EVAL_SEED0 + 1000 * seed}",
+               f"--output_dir={row_dir / 'eval'}", "--policy.device=cpu"],
               row_dir / "eval.log")
     overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]
     from lerobot_hep.viz.plots import wilson_interval

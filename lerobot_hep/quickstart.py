@@ -43,8 +43,9 @@ def main(argv: list[str] | None = None) -> None:
 
     # 1. Demonstrations (skipped when a finished dataset is there; an interrupted run restarts cleanly).
     if not (data / "meta" / "info.json").exists():
-        run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", args.task, "--episodes", str(args.episodes),
-              "--root", str(data), "--workers", "2", "--video-cameras", ""])  # HEP reads no images
+        run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", args.task,
+                   "--episodes", str(args.episodes), "--root", str(data), "--workers", "2",
+                   "--video-cameras", ""])  # HEP reads no images
 
     # 2. Training with the CPU preset (resumes from the last checkpoint after an interruption).
     last = train_dir / "checkpoints" / "last"
@@ -60,8 +61,9 @@ def main(argv: list[str] | None = None) -> None:
         else:
             if train_dir.exists():  # a run that died before its first checkpoint: nothing to resume
                 shutil.rmtree(train_dir)
-            cmd = [console_script("lerobot-train"), f"--config_path={preset_path('hep_cpu')}", f"--dataset.repo_id=local/{args.task}",
-                   f"--dataset.root={data}", f"--output_dir={train_dir}", f"--job_name=hep_{args.task}", *common]
+            cmd = [console_script("lerobot-train"), f"--config_path={preset_path('hep_cpu')}",
+                   f"--dataset.repo_id=local/{args.task}", f"--dataset.root={data}", f"--output_dir={train_dir}",
+                   f"--job_name=hep_{args.task}", *common]
         run_stage(cmd, log)
     checkpoint = last / "pretrained_model"
 
@@ -70,9 +72,10 @@ def main(argv: list[str] | None = None) -> None:
     if not info_file.exists():
         if eval_dir.exists():
             shutil.rmtree(eval_dir)
-        run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=hep_sim", f"--env.task={args.task}",
-              f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={args.eval_batch_size}",
-              f"--seed={args.seed}", f"--output_dir={eval_dir}", "--policy.device=cpu"])
+        run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=hep_sim",
+                   f"--env.task={args.task}", f"--eval.n_episodes={args.eval_episodes}",
+                   f"--eval.batch_size={args.eval_batch_size}", f"--seed={args.seed}", f"--output_dir={eval_dir}",
+                   "--policy.device=cpu"])
     overall = json.loads(info_file.read_text())["overall"]
 
     # 4. A plot of the training curves and a rerun recording of one rollout with the keypose heatmaps.

@@ -66,7 +66,8 @@ def main() -> None:
         sources = sorted(str(p.relative_to(src)) for p in src.rglob("*.pyx"))
         (src / "setup.py").write_text(SETUP_PY.format(sources=sources))
         subprocess.run(
-            [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheelhouse), str(src)],
+            [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheelhouse),
+             str(src)],
             check=True, stdout=subprocess.DEVNULL,
         )
     print(next(wheelhouse.glob("lie_learn-0.0.2+np2-*.whl")))

@@ -2,9 +2,9 @@
 Pure Python: no metaworld / mujoco import.
 
 ``WORKSPACE_MIN/MAX`` is the box the policy sees: point clouds are cropped to it and HEP's voxel grid spans it
-(``lerobot_hep/configs/hep_metaworld_cpu.json`` uses the same numbers). It is square in x and y (HEP requires it) and covers the
-hand, the objects and the goals of every task in ``TASK_NAMES`` (measured over the scripted experts' rollouts:
-x within +-0.35, y 0.38..1.0, hand z up to 0.43).
+(``lerobot_hep/configs/hep_metaworld_cpu.json`` uses the same numbers). It is square in x and y (HEP requires it)
+and covers the hand, the objects and the goals of every task in ``TASK_NAMES`` (measured over the scripted experts'
+rollouts: x within +-0.35, y 0.38..1.0, hand z up to 0.43).
 """
 
 from __future__ import annotations

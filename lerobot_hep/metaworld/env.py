@@ -23,8 +23,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from lerobot_hep.pointcloud import camera_names
 from lerobot_hep.metaworld import constants as C
+from lerobot_hep.pointcloud import camera_names
 
 
 def check_task(task: str) -> str:
@@ -90,6 +90,7 @@ class HEPMetaWorldEnv(gym.Env):
         self.fast_render = bool(fast_render)
 
         from lerobot_hep.sim._mujoco import close_at_exit, mujoco  # MUJOCO_GL before metaworld imports mujoco
+        # isort: split
 
         import metaworld
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS, ML1_args_kwargs

@@ -8,7 +8,8 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, and the keypose head's training (``keypose_logit_scale``,
 ``keypose_target_sigma``, ``keypose_gripper_input``; ``benchmarks/diagnose_keypose.py`` measures them). The
-defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart.
+defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the
+quickstart.
 """
 
 from __future__ import annotations
@@ -135,7 +136,7 @@ class HEPConfig(PreTrainedConfig):
         if self.n_state_history < 1:
             raise ValueError(f"n_state_history must be >= 1, got {self.n_state_history}")
         lo, hi = self.workspace_min, self.workspace_max
-        if len(lo) != 3 or len(hi) != 3 or any(h <= l for l, h in zip(lo, hi, strict=True)):
+        if len(lo) != 3 or len(hi) != 3 or any(b <= a for a, b in zip(lo, hi, strict=True)):
             raise ValueError(f"workspace_min {lo} must be below workspace_max {hi} on every axis")
         if abs((hi[0] - lo[0]) - (hi[1] - lo[1])) > 1e-9:
             raise ValueError(
@@ -149,7 +150,8 @@ class HEPConfig(PreTrainedConfig):
         if self.group_order < 1:
             raise ValueError(f"group_order must be >= 1 (the order of C_N), got {self.group_order}")
         for name in ("grid_size", "local_grid_size"):
-            size, levels = getattr(self, name), len(self.unet_widths if name == "grid_size" else self.local_encoder_widths)
+            widths = self.unet_widths if name == "grid_size" else self.local_encoder_widths
+            size, levels = getattr(self, name), len(widths)
             if size % 2 ** (levels - 1):
                 raise ValueError(f"{name}={size} must be divisible by 2^(levels-1)={2 ** (levels - 1)}")
         if self.noise_scheduler_type not in ("DDPM", "DDIM"):
@@ -222,12 +224,16 @@ class HEPConfig(PreTrainedConfig):
         if state is None or state.type is not FeatureType.STATE:
             raise ValueError(f"HEP needs '{OBS_STATE}' (end-effector pose, layout {self.action_layout}) as an input")
         if tuple(state.shape) != (dim,):
-            raise ValueError(f"'{OBS_STATE}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(state.shape)}")
+            raise ValueError(
+                f"'{OBS_STATE}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(state.shape)}"
+            )
         action = self.output_features.get(ACTION)
         if action is None:
             raise ValueError(f"HEP needs an '{ACTION}' output feature; got outputs {sorted(self.output_features)}")
         if tuple(action.shape) != (dim,):
-            raise ValueError(f"'{ACTION}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(action.shape)}")
+            raise ValueError(
+                f"'{ACTION}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(action.shape)}"
+            )
 
 
 def _mapping_str(mapping: dict) -> str:

@@ -111,7 +111,7 @@ class ConditionalUnet1D(nn.Module):
         )
         cond_dim = step_embed_dim + global_cond_dim
         block = lambda i, o: ConditionalResidualBlock1D(i, o, cond_dim, kernel_size, n_groups)  # noqa: E731
-        pairs = list(zip(dims[:-1], dims[1:]))
+        pairs = list(zip(dims[:-1], dims[1:], strict=True))
         self.down = nn.ModuleList()
         for i, (d_in, d_out) in enumerate(pairs):
             last = i == len(pairs) - 1

@@ -132,7 +132,10 @@ class KeyframeTable:
         self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)
         self.episode_end = self.episode_start + torch.repeat_interleave(counts, counts) - 1
         self.next_keyframe = torch.cat(
-            [torch.from_numpy(next_keyframe_per_step(kf, n)) + s for kf, s, n in zip(keyframes, starts, lengths, strict=True)]
+            [
+                torch.from_numpy(next_keyframe_per_step(kf, n)) + s
+                for kf, s, n in zip(keyframes, starts, lengths, strict=True)
+            ]
         )
 
     @classmethod
@@ -144,7 +147,8 @@ class KeyframeTable:
         files = sorted((root / "data").glob("*/*.parquet"))
         if not files:
             raise FileNotFoundError(f"no LeRobot data files under {root / 'data'}")
-        table = pq.read_table([str(f) for f in files], columns=["index", "episode_index", "observation.state", "action"])
+        columns = ["index", "episode_index", "observation.state", "action"]
+        table = pq.read_table([str(f) for f in files], columns=columns)
         index = torch.as_tensor(table.column("index").to_numpy())
         order = torch.argsort(index)
         if not torch.equal(index[order], torch.arange(len(order))):

@@ -12,15 +12,14 @@ from collections import deque
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F  # noqa: N812
+import torch.nn.functional as F
 from diffusers.schedulers.scheduling_ddim import DDIMScheduler
 from diffusers.schedulers.scheduling_ddpm import DDPMScheduler
-from torch import Tensor, nn
-
 from lerobot.datasets.io_utils import load_stats
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
 
 from .. import __version__
 from ..pointcloud import OBS_POINT_CLOUD

@@ -18,7 +18,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
-
 from lerobot.processor import (
     ObservationProcessorStep,
     PolicyAction,
@@ -38,9 +37,10 @@ from .configuration_hep import HEPConfig
 class HEPPointCloudProcessorStep(ObservationProcessorStep):
     """Turn whatever cloud arrives into the ``(B, num_points, 6)`` tensor the model expects.
 
-    Accepts ``(N, 6)`` (one observation from a robot or env) or ``(B, N, 6)`` (a batch). Points outside the workspace are dropped and the rest
-    resampled (without replacement when possible) to ``num_points``. Raises ``ValueError`` naming the problem for
-    a missing key, a wrong shape, NaN/inf values, or a cloud with no point inside the workspace.
+    Accepts ``(N, 6)`` (one observation from a robot or env) or ``(B, N, 6)`` (a batch). Points outside the
+    workspace are dropped and the rest resampled (without replacement when possible) to ``num_points``. Raises
+    ``ValueError`` naming the problem for a missing key, a wrong shape, NaN/inf values, or a cloud with no point
+    inside the workspace.
     Cropping and resampling commute with rotations about the workspace axis and with translations
     (in distribution: the random subset is drawn independently of coordinates).
     """

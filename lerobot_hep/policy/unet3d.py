@@ -167,7 +167,7 @@ class EquivariantUNet3D(nn.Module):
         for block in self.down:
             x = block(x)
             skips.append(x)
-        for sampler, block, skip in zip(self.up_samplers, self.up, reversed(skips[:-1])):
+        for sampler, block, skip in zip(self.up_samplers, self.up, reversed(skips[:-1]), strict=True):
             x = block(enn.tensor_directsum([sampler(x), skip]))
         logits = self.head(self.pool(x)).tensor[:, 0]
         return escnn_grid_to_xyz(logits).contiguous()

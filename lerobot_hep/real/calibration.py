@@ -73,13 +73,16 @@ class Calibration:
         for c in self.cameras.values():
             if c.name == name:
                 return c
-        raise CalibrationError(f"no camera named {name!r} in the calibration (have {[c.name for c in self.cameras.values()]})")
+        names = [c.name for c in self.cameras.values()]
+        raise CalibrationError(f"no camera named {name!r} in the calibration (have {names})")
 
     def by_serial(self, serial: str) -> CameraCalibration:
         try:
             return self.cameras[str(serial)]
         except KeyError:
-            raise CalibrationError(f"camera serial {serial!r} is not calibrated (have {sorted(self.cameras)})") from None
+            raise CalibrationError(
+                f"camera serial {serial!r} is not calibrated (have {sorted(self.cameras)})"
+            ) from None
 
     def to_dict(self) -> dict:
         cams = {}
@@ -196,7 +199,7 @@ def solve_ax_xb(a_list, b_list) -> np.ndarray:
     return x
 
 
-def hand_eye_eye_to_hand(base_T_tcp, cam_T_marker) -> tuple[np.ndarray, np.ndarray]:
+def hand_eye_eye_to_hand(base_T_tcp, cam_T_marker) -> tuple[np.ndarray, np.ndarray]:  # noqa: N803  (a_T_b: b in a)
     """Static camera, marker on the gripper: returns ``(base_T_cam, tcp_T_marker)``.
 
     ``base_T_tcp_i @ tcp_T_marker = base_T_cam @ cam_T_marker_i``; consecutive pairs give

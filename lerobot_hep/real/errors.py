@@ -4,7 +4,7 @@ when it reaches the caller (the robot stops the arm before raising)."""
 from __future__ import annotations
 
 
-class SafetyFault(RuntimeError):
+class SafetyFault(RuntimeError):  # noqa: N818  (the public base name; its subclasses end in Error)
     """Base class: motion was stopped because of this fault."""
 
 

@@ -29,7 +29,8 @@ from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 
 
 def add_point_cloud_input(ctx) -> None:
-    """Make LeRobot's rollout context forward the robot's ``point_cloud`` to the policy as ``observation.point_cloud``."""
+    """Make LeRobot's rollout context forward the robot's ``point_cloud`` to the policy as
+    ``observation.point_cloud``."""
     robot = ctx.hardware.robot_wrapper.inner
     n = getattr(robot.config, "point_cloud_points", 0)
     if n <= 0:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from .devices import (
     SpaceMouseState,
 )
 from .errors import ConnectionLostError, TeleopDisconnectedError
+
+if TYPE_CHECKING:
+    from .calibration import Calibration
 
 
 class SimWorld:
@@ -259,7 +263,7 @@ class SimSpaceMouse(ConnectionFlag, SpaceMouseBackend):
         return SpaceMouseState(axes, (pressed, 0), time.monotonic())
 
 
-def ground_truth_calibration(cameras: dict) -> "Calibration":  # noqa: F821
+def ground_truth_calibration(cameras: dict) -> Calibration:
     """The exact extrinsics + intrinsics of connected :class:`SimRGBDCamera`s, as a calibration file would hold."""
     from .calibration import Calibration, CameraCalibration
 

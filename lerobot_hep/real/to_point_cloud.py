@@ -79,9 +79,10 @@ def convert(src: str | Path, dst: str | Path, calibration: str | Path | Calibrat
     }
     if keep_images:
         for name in cameras:
-            out_feats[f"{IMG}{name}"] = {k: v for k, v in feats[f"{IMG}{name}"].items() if k in ("dtype", "shape", "names")}
-    dst_ds = LeRobotDataset.create(dst_repo_id, src_ds.fps, features=out_feats, root=dst, robot_type=src_ds.meta.robot_type,
-                                   use_videos=keep_images)
+            out_feats[f"{IMG}{name}"] = {k: v for k, v in feats[f"{IMG}{name}"].items()
+                                         if k in ("dtype", "shape", "names")}
+    dst_ds = LeRobotDataset.create(dst_repo_id, src_ds.fps, features=out_feats, root=dst,
+                                   robot_type=src_ds.meta.robot_type, use_videos=keep_images)
     gen = torch.Generator().manual_seed(seed)
     ep_index = src_ds.hf_dataset["episode_index"]
     try:
@@ -101,7 +102,8 @@ def convert(src: str | Path, dst: str | Path, calibration: str | Path | Calibrat
             }
             if keep_images:
                 for name in cameras:
-                    frame[f"{IMG}{name}"] = (item[f"{IMG}{name}"].permute(1, 2, 0) * 255).round().to(torch.uint8).numpy()
+                    image = item[f"{IMG}{name}"].permute(1, 2, 0)
+                    frame[f"{IMG}{name}"] = (image * 255).round().to(torch.uint8).numpy()
             dst_ds.add_frame(frame)
         if current is not None:
             dst_ds.save_episode()

@@ -51,7 +51,9 @@ def run_expert_episode(env, seed: int, record: bool = True) -> Episode:
         success = bool(info["is_success"])
         if terminated or truncated or getattr(expert, "done", False):
             break
-    stack = (lambda xs, shape, dt: np.stack(xs) if xs else np.zeros((0, *shape), dt))
+    def stack(xs, shape, dt):
+        return np.stack(xs) if xs else np.zeros((0, *shape), dt)
+
     n = env.num_points
     state_shape, action_shape = env.observation_space["agent_pos"].shape, env.action_space.shape
     return Episode(

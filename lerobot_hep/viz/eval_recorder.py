@@ -25,11 +25,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from lerobot.utils.constants import OBS_IMAGES, OBS_STATE
 
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD
@@ -194,8 +194,8 @@ def _evaluate(cfg, rrd: str | None, spawn: bool, heatmap_kwargs: dict) -> dict:
     from lerobot.envs.factory import make_env, make_env_pre_post_processors
     from lerobot.envs.utils import close_envs
     from lerobot.policies.factory import make_policy, make_pre_post_processors
-    from lerobot.utils.random_utils import set_seed
     from lerobot.utils.device_utils import get_safe_torch_device
+    from lerobot.utils.random_utils import set_seed
 
     device = get_safe_torch_device(cfg.policy.device, log=True)
     set_seed(cfg.seed)
@@ -215,7 +215,7 @@ def _evaluate(cfg, rrd: str | None, spawn: bool, heatmap_kwargs: dict) -> dict:
     cams = [k[len(IMAGE_PREFIX):] for k in getattr(policy.config, "image_features", {}) or {}]
     rl.log_setup(rec, policy.config.workspace_min, policy.config.workspace_max, cameras=cams or ["front"])
     try:
-        with torch.autocast(device_type=device.type) if cfg.policy.use_amp else _null():
+        with torch.autocast(device_type=device.type) if cfg.policy.use_amp else nullcontext():
             info, recorder = record_eval(rec, envs, policy, pre, post, env_pre, env_post, cfg.eval.n_episodes,
                                          cfg.seed, **heatmap_kwargs)
     finally:
@@ -227,14 +227,6 @@ def _evaluate(cfg, rrd: str | None, spawn: bool, heatmap_kwargs: dict) -> dict:
     print(f"[eval_recorder] pc_success={overall.get('pc_success')} over {overall.get('n_episodes')} episodes; "
           f"{recorder.replans} replans logged" + (f" to {rrd_path} (open with: rerun {rrd_path})" if rrd_path else ""))
     return info
-
-
-class _null:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def run(argv: list[str] | None = None) -> dict:

@@ -33,7 +33,7 @@ def _rotate(layout, n, k, sample, cond, obs, roll=None):
     return layout.rotate_z(sample, angle), layout.rotate_z(cond, angle), obs
 
 
-@pytest.mark.parametrize("layout", [POSE10, XYZ_GRIPPER], ids=lambda l: l.name)
+@pytest.mark.parametrize("layout", [POSE10, XYZ_GRIPPER], ids=lambda layout: layout.name)
 @pytest.mark.parametrize("mode", ["eval", "train"])
 def test_c4_equivariance(box, layout, mode):
     model = _model(4, layout, mode=mode)

@@ -50,7 +50,8 @@ def test_rot6d_roundtrip_and_layout_rotation_matches_matrix_product():
     rot = random_rotations(8)
     assert torch.allclose(rot6d_to_matrix(matrix_to_rot6d(rot)), rot, atol=1e-10)
     angle = 1.1
-    pose = torch.cat([torch.randn(8, 3, dtype=torch.float64), matrix_to_rot6d(rot), torch.rand(8, 1, dtype=torch.float64)], -1)
+    xyz, gripper = torch.randn(8, 3, dtype=torch.float64), torch.rand(8, 1, dtype=torch.float64)
+    pose = torch.cat([xyz, matrix_to_rot6d(rot), gripper], -1)
     rz = rotation_matrix_z(angle, dtype=torch.float64)
     rotated = POSE10.rotate_z(pose, angle)
     assert torch.allclose(rotated[:, :3], pose[:, :3] @ rz.T)
@@ -61,7 +62,8 @@ def test_rot6d_roundtrip_and_layout_rotation_matches_matrix_product():
 def test_rot6d_to_matrix_is_equivariant_off_the_manifold():
     r6 = torch.randn(16, 6, dtype=torch.float64)
     angle = 0.4
-    lhs = rot6d_to_matrix(POSE10.rotate_z(torch.cat([torch.zeros(16, 3, dtype=torch.float64), r6, torch.zeros(16, 1, dtype=torch.float64)], -1), angle)[:, 3:9])
+    pose = torch.cat([torch.zeros(16, 3, dtype=torch.float64), r6, torch.zeros(16, 1, dtype=torch.float64)], -1)
+    lhs = rot6d_to_matrix(POSE10.rotate_z(pose, angle)[:, 3:9])
     rhs = rotation_matrix_z(angle, dtype=torch.float64) @ rot6d_to_matrix(r6)
     assert torch.allclose(lhs, rhs, atol=1e-10)
     assert torch.allclose(torch.linalg.det(lhs), torch.ones(16, dtype=torch.float64))

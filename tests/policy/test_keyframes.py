@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -94,6 +96,6 @@ def test_table_targets_and_cache(tmp_path):
     cached = list(tmp_path.glob("*.json"))
     assert len(cached) == 1
     # A second table reads the cache (corrupt it to prove it is used).
-    cached[0].write_text('{"keyframes": [[5, %d], [5, %d]]}' % (n - 1, n - 1))
+    cached[0].write_text(json.dumps({"keyframes": [[5, n - 1], [5, n - 1]]}))
     again = KeyframeTable(states, actions, episode_index, KeyframeRule(), cache_dir=tmp_path)
     assert again.keyframes == [[5, n - 1]] * 2

@@ -42,7 +42,8 @@ def test_train_checkpoint_and_resume(tmp_path):
     saved = json.loads((last / "config.json").read_text())
     assert saved["type"] == "hep" and saved["grid_size"] == 16
     assert (last / "model.safetensors").exists()
-    assert {p.name for p in last.glob("policy_*processor*.json")} >= {"policy_preprocessor.json", "policy_postprocessor.json"}
+    processors = {p.name for p in last.glob("policy_*processor*.json")}
+    assert processors >= {"policy_preprocessor.json", "policy_postprocessor.json"}
     steps = json.loads((out / "checkpoints" / "last" / "training_state" / "training_step.json").read_text())
     assert steps["step"] == 2
     train(f"--config_path={last / 'train_config.json'}", "--resume=true", "--steps=4", *common)

@@ -82,7 +82,8 @@ def test_predict_action_chunk_is_rotation_equivariant(closed_loop_run, quarter_t
     actions, keypose = run(trained_policy, cloud, states, noise)
     rot = lambda x: rotate_about_center(x, quarter_turns)  # noqa: E731
     # the initial noise lives in the keypose frame: rotate it as a pose (about the frame origin)
-    actions_r, keypose_r = run(trained_policy, rot(cloud), rot(states), POSE10.rotate_z(noise, quarter_turns * math.pi / 2))
+    noise_r = POSE10.rotate_z(noise, quarter_turns * math.pi / 2)
+    actions_r, keypose_r = run(trained_policy, rot(cloud), rot(states), noise_r)
     k = torch.cat([keypose, torch.zeros(2, 7)], -1).unsqueeze(1)
     assert relative_error(keypose_r, rot(k)[:, 0, :3]) < 1e-5
     assert relative_error(actions_r, rot(actions)) < 1e-4
@@ -131,7 +132,8 @@ def dataset(tmp_path_factory):
 def loader(root, config, batch_size=8):
     assert config.observation_delta_indices is None and config.action_delta_indices is None  # single frames
     ds = LeRobotDataset("local/hep_synthetic", root=root)
-    return ds, torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=True, generator=torch.Generator().manual_seed(0))
+    generator = torch.Generator().manual_seed(0)
+    return ds, torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=True, generator=generator)
 
 
 def train(root, mode, steps=60):

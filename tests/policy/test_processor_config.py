@@ -17,8 +17,8 @@ def features(n_points=64, cloud_shape=None, state_dim=10):
 
 
 def config(**kw):
-    return HEPConfig(device="cpu", input_features=features(), output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))},
-                     num_points=64, **kw)
+    return HEPConfig(device="cpu", input_features=features(),
+                     output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))}, num_points=64, **kw)
 
 
 def cloud_inside(n, seed=0):
@@ -55,7 +55,8 @@ def test_clean_batches_pass_unchanged():
         ({"observation.state": torch.zeros(10)}, "no point cloud 'observation.point_cloud'"),
         ({"observation.point_cloud": torch.zeros(64, 3)}, r"must have shape \(N, 6\)"),
         ({"observation.point_cloud": torch.full((64, 6), float("nan"))}, "64 points with NaN or inf"),
-        ({"observation.point_cloud": cloud_inside(64) + torch.tensor([5.0, 0, 0, 0, 0, 0])}, "no point inside the workspace"),
+        ({"observation.point_cloud": cloud_inside(64) + torch.tensor([5.0, 0, 0, 0, 0, 0])},
+         "no point inside the workspace"),
     ],
 )
 def test_bad_clouds_raise_clear_errors(obs, message):
@@ -64,12 +65,9 @@ def test_bad_clouds_raise_clear_errors(obs, message):
 
 
 def test_normalization_round_trip_and_symmetry():
-    stats = {
-        "observation.state": {"min": torch.tensor([0.3, -0.2, 0.0] + [-1.0] * 6 + [0.0]), "max": torch.tensor([0.7, 0.2, 0.4] + [1.0] * 6 + [1.0]),
-                              "mean": torch.zeros(10), "std": torch.ones(10)},
-        "action": {"min": torch.tensor([0.3, -0.2, 0.0] + [-1.0] * 6 + [0.0]), "max": torch.tensor([0.7, 0.2, 0.4] + [1.0] * 6 + [1.0]),
-                   "mean": torch.zeros(10), "std": torch.ones(10)},
-    }
+    lo, hi = torch.tensor([0.3, -0.2, 0.0] + [-1.0] * 6 + [0.0]), torch.tensor([0.7, 0.2, 0.4] + [1.0] * 6 + [1.0])
+    stats = {key: {"min": lo, "max": hi, "mean": torch.zeros(10), "std": torch.ones(10)}
+             for key in ("observation.state", "action")}
     pre, post = make_hep_pre_post_processors(config(), stats)
     names = {type(s).__name__ for s in pre.steps} | {type(s).__name__ for s in post.steps}
     assert {"NormalizerProcessorStep", "UnnormalizerProcessorStep", "DeviceProcessorStep",

@@ -117,11 +117,10 @@ def test_train_two_steps_and_roll_out(recorded, tmp_path):
     from lerobot_hep.real.to_point_cloud import convert
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-    from tests.policy.test_policy import SMALL
-
     from lerobot_hep.real.config_ur5e import UR5eConfig
     from lerobot_hep.real.sim_backends import ground_truth_calibration
     from lerobot_hep.real.ur5e import UR5e
+    from tests.policy.test_policy import SMALL
 
     robot = UR5e(UR5eConfig(backend="sim", calibration_dir=tmp_path, sim_image_height=48, sim_image_width=64))
     with robot:
@@ -148,4 +147,5 @@ def test_train_two_steps_and_roll_out(recorded, tmp_path):
     assert roll.returncode == 0, roll.stderr[-3000:]
     line = next(x for x in roll.stderr.splitlines()[::-1] if "hep rollout summary" in x)
     summary = json.loads(line.split("hep rollout summary: ")[1])
-    assert summary["clouds_forwarded"] >= 3 and summary["actions_sent"] >= 3  # the policy drove the robot (first call is slow)
+    # the policy drove the robot (its first call is slow)
+    assert summary["clouds_forwarded"] >= 3 and summary["actions_sent"] >= 3

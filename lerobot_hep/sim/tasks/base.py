@@ -123,4 +123,5 @@ class Task:
         """An open-loop scripted expert for the current episode (call right after ``scene.reset``)."""
         pos, rot = scene.ee_pose()
         yaw = yaw_of(rot)
-        return WaypointExpert(pos, yaw, scene.ee_target[2], self.keyframes(scene, yaw))  # commanded, not measured, gripper
+        # the commanded gripper, not the measured one
+        return WaypointExpert(pos, yaw, scene.ee_target[2], self.keyframes(scene, yaw))
