@@ -45,10 +45,6 @@ class VoxelizedCloud:
     batch_size: int
     grid_size: int
 
-    @property
-    def num_voxels(self) -> int:
-        return self.voxel_coords.shape[0]
-
     def to(self, device) -> VoxelizedCloud:
         return VoxelizedCloud(
             self.point_features.to(device),

@@ -94,12 +94,6 @@ class SpaceMouse(Teleoperator):
     def send_feedback(self, feedback: dict) -> None:
         pass
 
-    def reset_target(self, pose10=None) -> None:
-        """Restart integration from ``pose10`` (or, when None, from the robot / ``initial_pose`` on the next read)."""
-        self._target = None if pose10 is None else np.asarray(pose10, dtype=np.float64).copy()
-        if pose10 is not None:
-            self._gripper = float(self._target[9])
-
     def _start_pose(self) -> np.ndarray:
         robot_target = link.current_target()
         if robot_target is not None:

@@ -52,11 +52,6 @@ def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     return angle * axis / (2.0 * np.sin(angle))
 
 
-def rot_angle(a: np.ndarray, b: np.ndarray) -> float:
-    """Geodesic angle (radians) between two rotation matrices."""
-    return float(np.linalg.norm(rotation_error(a, b)))
-
-
 def yaw_of(rot: np.ndarray) -> float:
     """Yaw (radians) of the TCP x axis projected on the table plane."""
     return float(np.arctan2(rot[1, 0], rot[0, 0]))

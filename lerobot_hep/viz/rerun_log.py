@@ -382,38 +382,3 @@ def log_observation(rec: rr.RecordingStream, cloud=None, state=None, action=None
         log_image(rec, img, cam)
     if path is not None and len(path) > 0:  # a 1-point strip draws nothing but replaces the last episode's path
         log_trajectory(rec, path)
-
-
-# ------------------------------------------------------------------------------------------------ reading back
-def rrd_entity_rows(path: str | Path) -> dict[str, int]:
-    """``{entity_path: rows}`` of the first recording in an ``.rrd`` file (rerun >= 0.32's ``RrdReader``).
-
-    Useful to check a recording was written completely (e.g. ``rows["/world/policy/heatmap"]`` = replans).
-    """
-    from rerun.experimental import RrdReader
-
-    rows: dict[str, int] = {}
-    for chunk in RrdReader(str(path)).store().stream():
-        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
-    return rows
-
-
-def rrd_column(path: str | Path, entity: str, column: str) -> list:
-    """All values of one component column (e.g. ``"Boxes3D:centers"``) of ``entity``, ordered by ``frame``.
-
-    Returns one Python list per logged row (static rows first).
-    """
-    from rerun.experimental import RrdReader
-
-    out = []
-    for chunk in RrdReader(str(path)).store().stream():
-        if chunk.entity_path != entity:
-            continue
-        batch = chunk.to_record_batch()
-        if column not in batch.schema.names:
-            continue
-        values = batch.column(column).to_pylist()
-        frames = batch.column(TIMELINE).to_pylist() if TIMELINE in batch.schema.names else [-1] * len(values)
-        out.extend(zip(frames, values, strict=True))
-    out.sort(key=lambda fv: -1 if fv[0] is None else fv[0])
-    return [v for _, v in out]

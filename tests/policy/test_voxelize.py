@@ -90,7 +90,7 @@ def test_cap_keeps_a_random_subset(box):
     subsets = []
     for seed in (0, 0, 1):
         cloud = voxelize(pts, box.lo, box.hi, box.grid, 6, generator=torch.Generator().manual_seed(seed))
-        assert cloud.num_voxels == 1 and cloud.point_mask.sum() == 6
+        assert len(cloud.voxel_coords) == 1 and cloud.point_mask.sum() == 6
         assert cloud.voxel_coords.tolist() == [[0, 3, 4, 5]]
         reds = _points_of(cloud, box)[:, 4]
         assert set(reds.tolist()) <= set(pts[0, :, 3].tolist())

@@ -11,7 +11,7 @@ from lerobot_hep.sim import constants as C  # noqa: E402
 from lerobot_hep.sim.scene import UR5eScene  # noqa: E402
 from lerobot_hep.sim.tasks import make_task  # noqa: E402
 from lerobot_hep.sim.tasks.base import BLOCK_HALF, free_body_pose  # noqa: E402
-from lerobot_hep.sim.transforms import rot_angle, tool_down  # noqa: E402
+from lerobot_hep.sim.transforms import rotation_error, tool_down  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +76,7 @@ def test_ik_tracks_targets_and_clamps(reach_scene):
         reach_scene.set_ee_target(target, rot, 0.0)
         reach_scene.step_control()
     pos, cur = reach_scene.ee_pose()
-    assert np.linalg.norm(pos - target) < 0.002 and rot_angle(cur, rot) < 0.01
+    assert np.linalg.norm(pos - target) < 0.002 and np.linalg.norm(rotation_error(cur, rot)) < 0.01  # geodesic angle
     # Unreachable / out-of-box / malformed targets: the TCP stays in the safe box and nothing blows up.
     for tgt, r in [((2.0, 2.0, 2.0), np.eye(3)), ((0.5, 0.0, -1.0), 3 * np.random.default_rng(0).normal(size=(3, 3))),
                    ((np.nan, 0, 0), np.eye(3))]:

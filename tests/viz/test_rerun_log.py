@@ -10,6 +10,8 @@ import torch
 
 from lerobot_hep.viz import rerun_log as rl
 
+from .rrd import rrd_column, rrd_entity_rows
+
 WMIN, WMAX, G = (0.3, -0.2, -0.02), (0.7, 0.2, 0.38), 8
 
 
@@ -126,19 +128,19 @@ def test_tiny_episode_recording_reads_back(tmp_path):
     if cli.exists():
         proc = subprocess.run([str(cli), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0 and "verified without error" in proc.stdout + proc.stderr, proc.stderr
-    rows = rl.rrd_entity_rows(path)
+    rows = rrd_entity_rows(path)
     assert rows["/world/point_cloud"] == 5 and rows["/cameras/front"] == 5 and rows["/world/ee"] == 5
     assert rows["/world/policy/heatmap"] == 1 and rows["/world/keyframes"] == 1 and rows["/world/workspace"] == 1
-    (centres,) = rl.rrd_column(path, "/world/policy/heatmap", "Boxes3D:centers")
+    (centres,) = rrd_column(path, "/world/policy/heatmap", "Boxes3D:centers")
     np.testing.assert_allclose(np.array(centres), vox.centres, atol=1e-7)
     assert len(centres) == int((heat > 1e-3).sum())
-    (strip,) = rl.rrd_column(path, "/world/policy/action_chunk", "LineStrips3D:strips")
+    (strip,) = rrd_column(path, "/world/policy/action_chunk", "LineStrips3D:strips")
     np.testing.assert_allclose(np.array(strip[0]), chunk, atol=1e-7)
-    clouds_back = rl.rrd_column(path, "/world/point_cloud", "Points3D:positions")
+    clouds_back = rrd_column(path, "/world/point_cloud", "Points3D:positions")
     np.testing.assert_allclose(np.array(clouds_back[4]), clouds[4, :, :3], atol=1e-7)
-    (labels,) = rl.rrd_column(path, "/world/keyframes", "Points3D:labels")
+    (labels,) = rrd_column(path, "/world/keyframes", "Points3D:labels")
     assert labels == [f"kf{i} @{k}" for i, k in enumerate(idx)]
-    paths = rl.rrd_column(path, "/world/trajectory/state", "LineStrips3D:strips")
+    paths = rrd_column(path, "/world/trajectory/state", "LineStrips3D:strips")
     assert [len(p[0]) for p in paths] == [1, 2, 3, 4, 5]
 
 

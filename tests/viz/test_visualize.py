@@ -10,6 +10,8 @@ import torch
 from lerobot_hep.viz import rerun_log as rl
 from lerobot_hep.viz import visualize
 
+from .rrd import rrd_column, rrd_entity_rows
+
 
 def episode_arrays(root, episode):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -32,12 +34,12 @@ def test_dataset_episode(dataset_root, tmp_path):
     np.testing.assert_array_equal(actions, ref_actions)
     idx, keyposes = rl.episode_keyframes(states, actions)
     assert summary == {"frames": len(states), "keyframes": idx, "replans": 0}
-    rows = rl.rrd_entity_rows(out)
+    rows = rrd_entity_rows(out)
     assert rows["/world/point_cloud"] == len(states) and rows["/world/ee"] == len(states)
     assert "/world/policy/heatmap" not in rows
-    (positions,) = rl.rrd_column(out, "/world/keyframes", "Points3D:positions")
+    (positions,) = rrd_column(out, "/world/keyframes", "Points3D:positions")
     np.testing.assert_allclose(np.array(positions), keyposes, atol=1e-7)
-    (path,) = rl.rrd_column(out, "/world/trajectory/state", "LineStrips3D:strips")
+    (path,) = rrd_column(out, "/world/trajectory/state", "LineStrips3D:strips")
     np.testing.assert_allclose(np.array(path[0]), states[:, :3], atol=1e-7)
 
 
@@ -47,10 +49,10 @@ def test_dataset_episode_with_policy(dataset_root, checkpoint, tmp_path):
                               "--save", str(out), "--no-progress", "--relative-threshold", "0.5"])
     n = summary["frames"]
     assert summary["replans"] == math.ceil(n / 4)  # the checkpoint executes 4 actions per chunk
-    rows = rl.rrd_entity_rows(out)
+    rows = rrd_entity_rows(out)
     assert rows["/world/policy/heatmap"] == summary["replans"] == rows["/world/policy/action_chunk"]
     assert rows["/plots/policy_gripper_command"] == n and rows["/world/keyframes"] == 1  # only the dataset's
-    for centres in rl.rrd_column(out, "/world/policy/heatmap", "Boxes3D:centers"):
+    for centres in rrd_column(out, "/world/policy/heatmap", "Boxes3D:centers"):
         c = np.array(centres)
         assert 1 <= len(c) <= 16**3
         assert np.all(c >= np.array(visualize.SIM_WORKSPACE[0])) and np.all(c <= np.array(visualize.SIM_WORKSPACE[1]))
@@ -78,10 +80,10 @@ def test_policy_recorder_logs_the_plans_it_used(checkpoint, tmp_path):
     torch.manual_seed(0)
     heat = policy.keypose_heatmap(pre(dict(obs)))[0]
     np.testing.assert_allclose(recorder.heatmaps[0].probs, np.sort(heat.flatten().numpy())[::-1], rtol=1e-5)
-    chunks = rl.rrd_column(path, "/world/policy/action_chunk", "LineStrips3D:strips")
+    chunks = rrd_column(path, "/world/policy/action_chunk", "LineStrips3D:strips")
     executed = torch.cat(actions[:4]).numpy()[:, :3]
     np.testing.assert_allclose(np.array(chunks[0][0]), executed, atol=1e-6)
-    rows = rl.rrd_entity_rows(path)
+    rows = rrd_entity_rows(path)
     assert rows["/world/point_cloud"] == 6 and rows["/world/keyframes"] == 1 and rows["/world/policy/keypose"] == 2
 
 
@@ -91,9 +93,9 @@ def test_expert_rollout_in_sim(tmp_path):
     summary = visualize.run(["--task", "pick_lift", "--seed", "0", "--max-steps", "4", "--num-points", "256",
                               "--save", str(out), "--no-progress"])
     assert summary["frames"] == 4 and summary["keyframes"][-1] == 3
-    rows = rl.rrd_entity_rows(out)
+    rows = rrd_entity_rows(out)
     assert rows["/world/point_cloud"] == 4 and rows["/cameras/front"] == 4 and rows["/world/target"] == 4
-    clouds = rl.rrd_column(out, "/world/point_cloud", "Points3D:positions")
+    clouds = rrd_column(out, "/world/point_cloud", "Points3D:positions")
     assert [len(c) for c in clouds] == [256] * 4
 
 
@@ -109,10 +111,10 @@ def test_eval_recorder_runs_lerobot_eval_loop(checkpoint, tmp_path):
     ])
     assert info["overall"]["n_episodes"] == 2
     assert json.loads((out / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
-    rows = rl.rrd_entity_rows(rrd)
+    rows = rrd_entity_rows(rrd)
     assert rows["/world/point_cloud"] == 10  # 2 episodes x 5 steps
     assert rows["/world/policy/heatmap"] == 4  # replans at steps 0 and 4 of each episode
-    texts = [t[0] for t in rl.rrd_column(rrd, "/log", "TextLog:text")]
+    texts = [t[0] for t in rrd_column(rrd, "/log", "TextLog:text")]
     assert texts[0].startswith("episode 0: 5 steps") and texts[1].startswith("episode 1: 5 steps")
     successes = [bool(x) for task in info["per_task"] for x in task["metrics"]["successes"]]
     assert texts[2].endswith(f"per-episode success {successes}")
