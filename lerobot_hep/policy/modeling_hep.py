@@ -103,10 +103,10 @@ class HEPPolicy(PreTrainedPolicy):
         ``observation.state`` (``(B, D)`` or ``(B, n_state_history, D)``). ``noise`` ``(B, horizon, D)`` fixes the
         initial diffusion sample (for reproducibility and equivariance tests).
         """
-        states = self._states(batch)
-        logits = self._keypose_logits(batch, states)
+        cloud, states = batch[OBS_POINT_CLOUD], self._states(batch)
+        logits = self.model.keypose_logits(cloud, states[:, -1])
         keypose = self.model.keypose(logits)
-        actions, _ = self.model.generate(batch[OBS_POINT_CLOUD], states, noise=noise, keypose=keypose)
+        actions, _ = self.model.generate(cloud, states, noise=noise, keypose=keypose)
         self._last_keypose_logits, self.last_keypose = logits, keypose
         return actions[:, : self.config.n_action_steps]
 
@@ -135,10 +135,8 @@ class HEPPolicy(PreTrainedPolicy):
         return None if self._last_keypose_logits is None else _heatmap(self._last_keypose_logits)
 
     # --- helpers -----------------------------------------------------------------------------------------------------
-    def _keypose_logits(self, batch: dict[str, Tensor], states: Tensor | None = None) -> Tensor:
-        state = None
-        if self.config.keypose_gripper_input:
-            state = (self._states(batch) if states is None else states)[:, -1]
+    def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
+        state = self._states(batch)[:, -1] if self.config.keypose_gripper_input else None
         return self.model.keypose_logits(batch[OBS_POINT_CLOUD], state)
 
     def _states(self, batch: dict[str, Tensor]) -> Tensor:

@@ -142,8 +142,8 @@ class SafetyMonitor:
     def check_frames(self, frames: Mapping[str, CameraFrame]) -> None:
         """Raise StaleFrameError naming every camera whose latest frame is older than ``max_frame_age_s``."""
         now = self.clock()
-        ages = {name: now - f.timestamp for name, f in frames.items()}
-        stale = {name: age for name, age in ages.items() if age > self.limits.max_frame_age_s}
+        age = {name: now - f.timestamp for name, f in frames.items()}
+        stale = {name: a for name, a in age.items() if a > self.limits.max_frame_age_s}
         if stale:
             ages = ", ".join(f"{n}: {a:.2f} s" for n, a in stale.items())
             self.trip(StaleFrameError(f"stale camera frames ({ages} > {self.limits.max_frame_age_s} s)"))
