@@ -32,9 +32,8 @@ import sys
 import time
 from pathlib import Path
 
-from run_grid import EVAL_SEED0, HEP_METHODS, SUITES, demos_dataset, load_rows, suite_of
-
 from lerobot_hep.commands import console_script, run_stage
+from run_grid import EVAL_SEED0, HEP_METHODS, SUITES, demos_dataset, load_rows, suite_of
 
 REPO = Path(__file__).resolve().parents[1]
 KEY = ("task", "demos", "method", "seed", "rev", "step")
@@ -84,7 +83,7 @@ def train(tree: Path, args, data: Path, run_dir: Path, env: dict) -> None:
         shutil.rmtree(run_dir / "train", ignore_errors=True)  # died before its first checkpoint
         (run_dir / "train.log").unlink(missing_ok=True)
         _, preset, *_ = SUITES[suite_of(args.task)]
-        preset = tree / preset.relative_to(REPO)
+        preset = tree / "configs" / preset.name  # that revision's preset (configs/ links to lerobot_hep/configs/)
         cmd = [console_script("lerobot-train"), f"--config_path={preset}", *HEP_METHODS[args.method],
                *args.train_arg, f"--dataset.repo_id=local/{args.task}_{args.demos}", f"--dataset.root={data}",
                f"--output_dir={run_dir / 'train'}", f"--job_name=curve_{args.task}", f"--seed={args.seed}", *common]
@@ -142,7 +141,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(str(e)) from None
     tree, rev = checkout(out, args.rev)
     method = args.label or args.method
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+    pythonpath = os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env = {**os.environ, "PYTHONPATH": pythonpath}
     data = demos_dataset(out, args.task, args.demos)
     run_dir = out / "runs" / f"curve_{args.task}_{args.demos}_{method}_s{args.seed}_{rev}"
     run_dir.mkdir(parents=True, exist_ok=True)

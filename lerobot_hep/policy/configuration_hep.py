@@ -8,7 +8,8 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, and the keypose head's training (``keypose_logit_scale``,
 ``keypose_target_sigma``, ``keypose_gripper_input``; ``benchmarks/diagnose_keypose.py`` measures them). The
-defaults are GPU settings; ``configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart.
+defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the
+quickstart.
 """
 
 from __future__ import annotations
@@ -24,6 +25,14 @@ from .geometry import POSE_LAYOUTS, PoseLayout
 from .keyframes import KeyframeRule
 
 CONTROL_MODES = ("open_loop", "closed_loop")
+# The one normalization HEP runs (docs/design.md, "Equivariance-safe normalization"). MEAN_STD is only the mechanism:
+# processor_hep.equivariant_normalization_stats gives it mean 0 / std 1 for xyz and rotation and a min-max scaling
+# for the gripper, and the point cloud (a STATE feature to LeRobot) gets no stats, so it passes through unchanged.
+SUPPORTED_NORMALIZATION = {
+    "VISUAL": NormalizationMode.IDENTITY,
+    "STATE": NormalizationMode.MEAN_STD,
+    "ACTION": NormalizationMode.MEAN_STD,
+}
 
 
 @PreTrainedConfig.register_subclass("hep")
@@ -87,20 +96,14 @@ class HEPConfig(PreTrainedConfig):
     clip_sample: bool = True  # clip denoised samples to +-clip_sample_range
     clip_sample_range: float = 5.0  # generous: keypose-frame targets far from the keypose exceed 1
 
-    # --- Keyframe discovery (PerAct rule, FIELD_NOTES section 5) ---------------------------------------------------
+    # --- Keyframe discovery (PerAct's rule; docs/design.md, "Keyframes") -------------------------------------------
     keyframe_gripper_threshold: float = 0.5  # gripper command above this is "closed"
     keyframe_still_tolerance: float = 2e-3  # metres per step below which the arm is at rest
     keyframe_stable_steps: int = 2  # steps the gripper must be unchanged before a pause counts
     keyframe_min_gap: int = 4  # steps after a keyframe in which a pause is not a new keyframe
 
-    # --- Normalization: xyz stays metric (Frame Transfer centres it), gripper min-max from dataset stats -------------
-    normalization_mapping: dict[str, NormalizationMode] = field(
-        default_factory=lambda: {
-            "VISUAL": NormalizationMode.IDENTITY,
-            "STATE": NormalizationMode.MEAN_STD,
-            "ACTION": NormalizationMode.MEAN_STD,
-        }
-    )
+    # --- Normalization: fixed; only the gripper is scaled (SUPPORTED_NORMALIZATION; other mappings are refused) -----
+    normalization_mapping: dict[str, NormalizationMode] = field(default_factory=lambda: dict(SUPPORTED_NORMALIZATION))
 
     # --- Optimisation presets --------------------------------------------------------------------------------------
     optimizer_lr: float = 1e-4  # AdamW learning rate (paper)
@@ -117,6 +120,13 @@ class HEPConfig(PreTrainedConfig):
             raise ValueError(f"control_mode must be one of {CONTROL_MODES}, got {self.control_mode!r}")
         if self.action_layout not in POSE_LAYOUTS:
             raise ValueError(f"action_layout must be one of {sorted(POSE_LAYOUTS)}, got {self.action_layout!r}")
+        if dict(self.normalization_mapping) != SUPPORTED_NORMALIZATION:
+            raise ValueError(
+                f"HEP's normalization is fixed: normalization_mapping must be {_mapping_str(SUPPORTED_NORMALIZATION)}, "
+                f"got {_mapping_str(self.normalization_mapping)}. Positions and rotation entries stay metric and only "
+                "the gripper is min-max scaled (MEAN_STD with stats from equivariant_normalization_stats); a per-axis "
+                "normalization of x and y would break the policy's rotation equivariance about z"
+            )
         if self.n_action_steps is None:
             self.n_action_steps = self.horizon if self.control_mode == "open_loop" else self.horizon // 2
         if not 1 <= self.n_action_steps <= self.horizon:
@@ -126,7 +136,7 @@ class HEPConfig(PreTrainedConfig):
         if self.n_state_history < 1:
             raise ValueError(f"n_state_history must be >= 1, got {self.n_state_history}")
         lo, hi = self.workspace_min, self.workspace_max
-        if len(lo) != 3 or len(hi) != 3 or any(h <= l for l, h in zip(lo, hi, strict=True)):
+        if len(lo) != 3 or len(hi) != 3 or any(b <= a for a, b in zip(lo, hi, strict=True)):
             raise ValueError(f"workspace_min {lo} must be below workspace_max {hi} on every axis")
         if abs((hi[0] - lo[0]) - (hi[1] - lo[1])) > 1e-9:
             raise ValueError(
@@ -140,7 +150,8 @@ class HEPConfig(PreTrainedConfig):
         if self.group_order < 1:
             raise ValueError(f"group_order must be >= 1 (the order of C_N), got {self.group_order}")
         for name in ("grid_size", "local_grid_size"):
-            size, levels = getattr(self, name), len(self.unet_widths if name == "grid_size" else self.local_encoder_widths)
+            widths = self.unet_widths if name == "grid_size" else self.local_encoder_widths
+            size, levels = getattr(self, name), len(widths)
             if size % 2 ** (levels - 1):
                 raise ValueError(f"{name}={size} must be divisible by 2^(levels-1)={2 ** (levels - 1)}")
         if self.noise_scheduler_type not in ("DDPM", "DDIM"):
@@ -213,9 +224,17 @@ class HEPConfig(PreTrainedConfig):
         if state is None or state.type is not FeatureType.STATE:
             raise ValueError(f"HEP needs '{OBS_STATE}' (end-effector pose, layout {self.action_layout}) as an input")
         if tuple(state.shape) != (dim,):
-            raise ValueError(f"'{OBS_STATE}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(state.shape)}")
+            raise ValueError(
+                f"'{OBS_STATE}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(state.shape)}"
+            )
         action = self.output_features.get(ACTION)
         if action is None:
             raise ValueError(f"HEP needs an '{ACTION}' output feature; got outputs {sorted(self.output_features)}")
         if tuple(action.shape) != (dim,):
-            raise ValueError(f"'{ACTION}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(action.shape)}")
+            raise ValueError(
+                f"'{ACTION}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(action.shape)}"
+            )
+
+
+def _mapping_str(mapping: dict) -> str:
+    return "{" + ", ".join(f"{k}: {getattr(v, 'value', v)}" for k, v in mapping.items()) + "}"

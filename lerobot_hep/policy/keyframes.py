@@ -1,7 +1,7 @@
 """Keyframe discovery and the per-frame training targets of HEP's two control modes.
 
 A keyframe is a step where the gripper opens or closes, or where the arm comes to rest with a stable gripper
-(PerAct's ``keypoint_discovery`` rule, FIELD_NOTES section 5), plus the last step of the episode.
+(PerAct's ``keypoint_discovery`` rule; docs/design.md, "Keyframes"), plus the last step of the episode.
 
 * closed loop: at step ``t`` the high level predicts the translation of the next keyframe ``k > t`` and the low level
   the next ``horizon`` actions (edge-padded at the episode end), both expressed in that keyframe's frame;
@@ -132,7 +132,10 @@ class KeyframeTable:
         self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)
         self.episode_end = self.episode_start + torch.repeat_interleave(counts, counts) - 1
         self.next_keyframe = torch.cat(
-            [torch.from_numpy(next_keyframe_per_step(kf, n)) + s for kf, s, n in zip(keyframes, starts, lengths, strict=True)]
+            [
+                torch.from_numpy(next_keyframe_per_step(kf, n)) + s
+                for kf, s, n in zip(keyframes, starts, lengths, strict=True)
+            ]
         )
 
     @classmethod
@@ -144,7 +147,8 @@ class KeyframeTable:
         files = sorted((root / "data").glob("*/*.parquet"))
         if not files:
             raise FileNotFoundError(f"no LeRobot data files under {root / 'data'}")
-        table = pq.read_table([str(f) for f in files], columns=["index", "episode_index", "observation.state", "action"])
+        columns = ["index", "episode_index", "observation.state", "action"]
+        table = pq.read_table([str(f) for f in files], columns=columns)
         index = torch.as_tensor(table.column("index").to_numpy())
         order = torch.argsort(index)
         if not torch.equal(index[order], torch.arange(len(order))):

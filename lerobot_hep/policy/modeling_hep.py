@@ -12,15 +12,14 @@ from collections import deque
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F  # noqa: N812
+import torch.nn.functional as F
 from diffusers.schedulers.scheduling_ddim import DDIMScheduler
 from diffusers.schedulers.scheduling_ddpm import DDPMScheduler
-from torch import Tensor, nn
-
 from lerobot.datasets.io_utils import load_stats
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
 
 from .. import __version__
 from ..pointcloud import OBS_POINT_CLOUD
@@ -67,6 +66,8 @@ class HEPPolicy(PreTrainedPolicy):
             OBS_STATE: deque(maxlen=self.config.n_state_history),
             ACTION: deque(maxlen=self.config.n_action_steps),
         }
+        self._last_keypose_logits: Tensor | None = None
+        self.last_keypose: Tensor | None = None  # (B, 3) t_high of the last planned chunk
 
     def use_keyframes_from(self, root: str | Path) -> None:
         """Train on the dataset at ``root`` (a LeRobot dataset root); lerobot-train sets this via ``dataset_meta``."""
@@ -102,8 +103,11 @@ class HEPPolicy(PreTrainedPolicy):
         ``observation.state`` (``(B, D)`` or ``(B, n_state_history, D)``). ``noise`` ``(B, horizon, D)`` fixes the
         initial diffusion sample (for reproducibility and equivariance tests).
         """
-        states = self._states(batch)
-        actions, _ = self.model.generate(batch[OBS_POINT_CLOUD], states, noise=noise)
+        cloud, states = batch[OBS_POINT_CLOUD], self._states(batch)
+        logits = self.model.keypose_logits(cloud, states[:, -1])
+        keypose = self.model.keypose(logits)
+        actions, _ = self.model.generate(cloud, states, noise=noise, keypose=keypose)
+        self._last_keypose_logits, self.last_keypose = logits, keypose
         return actions[:, : self.config.n_action_steps]
 
     @torch.no_grad()
@@ -122,8 +126,13 @@ class HEPPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def keypose_heatmap(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, G, G, G)`` keypose probabilities over the workspace grid, indexed (x, y, z) (for visualization)."""
-        logits = self._keypose_logits(batch)
-        return logits.flatten(1).softmax(-1).reshape(logits.shape)
+        return _heatmap(self._keypose_logits(batch))
+
+    @property
+    def last_keypose_heatmap(self) -> Tensor | None:
+        """The heatmap of the last chunk :meth:`predict_action_chunk` planned (its ``t_high`` is ``last_keypose``);
+        None before the first plan after :meth:`reset`."""
+        return None if self._last_keypose_logits is None else _heatmap(self._last_keypose_logits)
 
     # --- helpers -----------------------------------------------------------------------------------------------------
     def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
@@ -154,6 +163,11 @@ class HEPPolicy(PreTrainedPolicy):
     def _normalize(self, poses: Tensor, key: str) -> Tensor:
         stats = self._target_stats[key]
         return (poses - stats["mean"]) / stats["std"]
+
+
+def _heatmap(logits: Tensor) -> Tensor:
+    """``(B, G, G, G)`` logits -> probabilities (softmax over the whole grid)."""
+    return logits.flatten(1).softmax(-1).reshape(logits.shape)
 
 
 def _state_history(state: Tensor) -> Tensor:
@@ -197,7 +211,7 @@ class HEPModel(nn.Module):
     """The two agents. All positions are metres in the robot-base frame unless a docstring says otherwise.
 
     Checkpoints hold parameters and normalisation statistics only, identical in train and eval mode; loading
-    weights while in eval mode re-expands escnn's cached filters (FIELD_NOTES section 3).
+    weights while in eval mode re-expands escnn's cached filters (docs/design.md, "escnn's eval-mode filter cache").
     """
 
     def __init__(self, config: HEPConfig):

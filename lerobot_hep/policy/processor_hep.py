@@ -5,10 +5,11 @@ Input:  rename -> add batch dim -> point-cloud step (validate, crop to the works
 The standard steps keep their registry names (``rename_observations_processor``, ``device_processor``,
 ``normalizer_processor``, ``unnormalizer_processor``) so lerobot-eval and fine-tuning overrides find them.
 
-Normalization keeps the T(3) x SO(2) symmetry (FIELD_NOTES section 4): positions and rotation entries stay as they
-are (metric; Frame Transfer centres positions on the keypose inside the model and ``translation_scale`` scales them,
-one scalar for all axes), only the invariant gripper entry is min-max scaled to [-1, 1] from the dataset stats.
-A per-axis min-max on x and y would break rotation equivariance.
+Normalization keeps the T(3) x SO(2) symmetry (docs/design.md, "Equivariance-safe normalization"): positions and
+rotation entries stay as they are (metric; Frame Transfer centres positions on the keypose inside the model and
+``translation_scale`` scales them, one scalar for all axes), only the invariant gripper entry is min-max scaled to
+[-1, 1] from the dataset stats. A per-axis min-max on x and y would break rotation equivariance, so
+``HEPConfig.normalization_mapping`` accepts only the MEAN_STD mapping these stats are built for.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
-
 from lerobot.processor import (
     ObservationProcessorStep,
     PolicyAction,
@@ -37,9 +37,10 @@ from .configuration_hep import HEPConfig
 class HEPPointCloudProcessorStep(ObservationProcessorStep):
     """Turn whatever cloud arrives into the ``(B, num_points, 6)`` tensor the model expects.
 
-    Accepts ``(N, 6)`` (one observation from a robot or env) or ``(B, N, 6)`` (a batch). Points outside the workspace are dropped and the rest
-    resampled (without replacement when possible) to ``num_points``. Raises ``ValueError`` naming the problem for
-    a missing key, a wrong shape, NaN/inf values, or a cloud with no point inside the workspace.
+    Accepts ``(N, 6)`` (one observation from a robot or env) or ``(B, N, 6)`` (a batch). Points outside the
+    workspace are dropped and the rest resampled (without replacement when possible) to ``num_points``. Raises
+    ``ValueError`` naming the problem for a missing key, a wrong shape, NaN/inf values, or a cloud with no point
+    inside the workspace.
     Cropping and resampling commute with rotations about the workspace axis and with translations
     (in distribution: the random subset is drawn independently of coordinates).
     """

@@ -82,7 +82,8 @@ def test_predict_action_chunk_is_rotation_equivariant(closed_loop_run, quarter_t
     actions, keypose = run(trained_policy, cloud, states, noise)
     rot = lambda x: rotate_about_center(x, quarter_turns)  # noqa: E731
     # the initial noise lives in the keypose frame: rotate it as a pose (about the frame origin)
-    actions_r, keypose_r = run(trained_policy, rot(cloud), rot(states), POSE10.rotate_z(noise, quarter_turns * math.pi / 2))
+    noise_r = POSE10.rotate_z(noise, quarter_turns * math.pi / 2)
+    actions_r, keypose_r = run(trained_policy, rot(cloud), rot(states), noise_r)
     k = torch.cat([keypose, torch.zeros(2, 7)], -1).unsqueeze(1)
     assert relative_error(keypose_r, rot(k)[:, 0, :3]) < 1e-5
     assert relative_error(actions_r, rot(actions)) < 1e-4
@@ -131,7 +132,8 @@ def dataset(tmp_path_factory):
 def loader(root, config, batch_size=8):
     assert config.observation_delta_indices is None and config.action_delta_indices is None  # single frames
     ds = LeRobotDataset("local/hep_synthetic", root=root)
-    return ds, torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=True, generator=torch.Generator().manual_seed(0))
+    generator = torch.Generator().manual_seed(0)
+    return ds, torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=True, generator=generator)
 
 
 def train(root, mode, steps=60):
@@ -219,6 +221,25 @@ def test_select_action_queue_and_reset():
     assert len(chunk_calls) == 2  # one chunk of 4, then a new one
     policy.reset()
     assert len(policy._queues["action"]) == 0 and len(policy._queues["observation.state"]) == 0
+
+
+@pytest.mark.parametrize("gripper_input", [False, True])
+def test_last_plan_keeps_the_heatmap_and_keypose_it_used(gripper_input):
+    policy = HEPPolicy(make_config(keypose_gripper_input=gripper_input)).eval()
+    cloud, states = block_scenes()
+    batch = {"observation.point_cloud": cloud, "observation.state": states}
+    noise = torch.randn(2, policy.config.horizon, 10)
+    assert policy.last_keypose_heatmap is None
+    torch.manual_seed(0)
+    chunk = policy.predict_action_chunk(batch, noise=noise)
+    torch.manual_seed(0)  # the same voxelizer draws: the plan is what the model's own generate() gives
+    actions, keypose = policy.model.generate(cloud, states, noise=noise)
+    torch.testing.assert_close(chunk, actions[:, : policy.config.n_action_steps])
+    torch.testing.assert_close(policy.last_keypose, keypose)
+    torch.manual_seed(0)
+    torch.testing.assert_close(policy.last_keypose_heatmap, policy.keypose_heatmap(batch))
+    policy.reset()
+    assert policy.last_keypose_heatmap is None and policy.last_keypose is None
 
 
 @pytest.mark.parametrize(

@@ -1,9 +1,9 @@
 import pytest
 import torch
-from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.processor import TransitionKey
 
-from lerobot_hep.policy.configuration_hep import HEPConfig
+from lerobot_hep.policy.configuration_hep import SUPPORTED_NORMALIZATION, HEPConfig
 from lerobot_hep.policy.processor_hep import HEPPointCloudProcessorStep, make_hep_pre_post_processors
 
 WS_MIN, WS_MAX = (0.3, -0.2, -0.02), (0.7, 0.2, 0.38)
@@ -17,8 +17,8 @@ def features(n_points=64, cloud_shape=None, state_dim=10):
 
 
 def config(**kw):
-    return HEPConfig(device="cpu", input_features=features(), output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))},
-                     num_points=64, **kw)
+    return HEPConfig(device="cpu", input_features=features(),
+                     output_features={"action": PolicyFeature(FeatureType.ACTION, (10,))}, num_points=64, **kw)
 
 
 def cloud_inside(n, seed=0):
@@ -55,7 +55,8 @@ def test_clean_batches_pass_unchanged():
         ({"observation.state": torch.zeros(10)}, "no point cloud 'observation.point_cloud'"),
         ({"observation.point_cloud": torch.zeros(64, 3)}, r"must have shape \(N, 6\)"),
         ({"observation.point_cloud": torch.full((64, 6), float("nan"))}, "64 points with NaN or inf"),
-        ({"observation.point_cloud": cloud_inside(64) + torch.tensor([5.0, 0, 0, 0, 0, 0])}, "no point inside the workspace"),
+        ({"observation.point_cloud": cloud_inside(64) + torch.tensor([5.0, 0, 0, 0, 0, 0])},
+         "no point inside the workspace"),
     ],
 )
 def test_bad_clouds_raise_clear_errors(obs, message):
@@ -64,12 +65,9 @@ def test_bad_clouds_raise_clear_errors(obs, message):
 
 
 def test_normalization_round_trip_and_symmetry():
-    stats = {
-        "observation.state": {"min": torch.tensor([0.3, -0.2, 0.0] + [-1.0] * 6 + [0.0]), "max": torch.tensor([0.7, 0.2, 0.4] + [1.0] * 6 + [1.0]),
-                              "mean": torch.zeros(10), "std": torch.ones(10)},
-        "action": {"min": torch.tensor([0.3, -0.2, 0.0] + [-1.0] * 6 + [0.0]), "max": torch.tensor([0.7, 0.2, 0.4] + [1.0] * 6 + [1.0]),
-                   "mean": torch.zeros(10), "std": torch.ones(10)},
-    }
+    lo, hi = torch.tensor([0.3, -0.2, 0.0] + [-1.0] * 6 + [0.0]), torch.tensor([0.7, 0.2, 0.4] + [1.0] * 6 + [1.0])
+    stats = {key: {"min": lo, "max": hi, "mean": torch.zeros(10), "std": torch.ones(10)}
+             for key in ("observation.state", "action")}
     pre, post = make_hep_pre_post_processors(config(), stats)
     names = {type(s).__name__ for s in pre.steps} | {type(s).__name__ for s in post.steps}
     assert {"NormalizerProcessorStep", "UnnormalizerProcessorStep", "DeviceProcessorStep",
@@ -107,3 +105,25 @@ def test_config_defaults_and_checks():
         config(control_mode="sometimes")
     with pytest.raises(ValueError, match="group_order"):
         config(group_order=0)
+
+
+@pytest.mark.parametrize(
+    "mapping",
+    [
+        {"VISUAL": "IDENTITY", "STATE": "MIN_MAX", "ACTION": "MEAN_STD"},  # per-axis x/y scaling
+        {"VISUAL": "IDENTITY", "STATE": "MEAN_STD", "ACTION": "QUANTILES"},
+        {"STATE": "MEAN_STD", "ACTION": "MEAN_STD"},
+    ],
+)
+def test_only_the_equivariant_normalization_is_accepted(mapping):
+    with pytest.raises(ValueError, match="break the policy's rotation equivariance"):
+        config(normalization_mapping=mapping)
+
+
+def test_supported_normalization_survives_a_save_and_load(tmp_path):
+    c = config(normalization_mapping={"VISUAL": "IDENTITY", "STATE": "MEAN_STD", "ACTION": "MEAN_STD"})
+    assert c.normalization_mapping == SUPPORTED_NORMALIZATION
+    c._save_pretrained(tmp_path)
+    loaded = PreTrainedConfig.from_pretrained(tmp_path)
+    assert loaded.normalization_mapping == SUPPORTED_NORMALIZATION
+    assert all(isinstance(v, NormalizationMode) for v in loaded.normalization_mapping.values())
