@@ -22,16 +22,19 @@ def test_lerobot_discovers_the_plugin_without_heavy_imports():
         "from lerobot.envs.configs import EnvConfig\n"
         "from lerobot.processor import ProcessorStepRegistry\n"
         f"heavy = [m for m in {HEAVY!r} if m in sys.modules]\n"
-        "print(json.dumps({'heavy': heavy, 'policy': 'hep' in PreTrainedConfig.get_known_choices(),\n"
+        "lazy = [m for m in ('lerobot_hep.baselines.dp3.modeling_dp3', 'lerobot.policies.diffusion.modeling_diffusion')\n"
+        "  if m in sys.modules]\n"
+        "print(json.dumps({'heavy': heavy + lazy, 'policy': 'hep' in PreTrainedConfig.get_known_choices(),\n"
+        "  'dp3': 'dp3' in PreTrainedConfig.get_known_choices(),\n"
         "  'env': 'hep_sim' in EnvConfig.get_known_choices(),\n"
         "  'step': 'hep_point_cloud_processor' in ProcessorStepRegistry.list()}))\n"
     )
     result = json.loads(out.strip().splitlines()[-1])
-    assert result == {"heavy": [], "policy": True, "env": True, "step": True}
+    assert result == {"heavy": [], "policy": True, "dp3": True, "env": True, "step": True}
 
 
-def test_lerobot_train_help_lists_hep():
+def test_lerobot_train_help_lists_hep_and_dp3():
     proc = subprocess.run([sys.executable, "-m", "lerobot.scripts.lerobot_train", "--help"], capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "hep" in proc.stdout
+    assert "hep" in proc.stdout and "dp3" in proc.stdout

@@ -37,7 +37,9 @@ from .configuration_hep import HEPConfig
 class HEPPointCloudProcessorStep(ObservationProcessorStep):
     """Turn whatever cloud arrives into the ``(B, num_points, 6)`` tensor the model expects.
 
-    Accepts ``(N, 6)`` (one observation from a robot or env) or ``(B, N, 6)`` (a batch). Points outside the workspace are dropped and the rest
+    Accepts ``(N, 6)`` (one observation from a robot or env), ``(B, N, 6)`` (a batch) or ``(B, T, N, 6)`` (a batch of
+    observation histories, as the dataset delivers them for ``n_obs_steps > 1``; returned as
+    ``(B, T, num_points, 6)``). Points outside the workspace are dropped and the rest
     resampled (without replacement when possible) to ``num_points``. Raises ``ValueError`` naming the problem for
     a missing key, a wrong shape, NaN/inf values, or a cloud with no point inside the workspace.
     Cropping and resampling commute with rotations about the workspace axis and with translations
@@ -55,9 +57,12 @@ class HEPPointCloudProcessorStep(ObservationProcessorStep):
         cloud = torch.as_tensor(observation[self.key])
         if cloud.dim() == 2:
             cloud = cloud.unsqueeze(0)
-        if cloud.dim() != 3 or cloud.shape[-1] != 6:
-            raise ValueError(f"'{self.key}' must have shape (N, 6) or (B, N, 6) [xyz, rgb], got {tuple(cloud.shape)}")
-        cloud = cloud.float()
+        if cloud.dim() not in (3, 4) or cloud.shape[-1] != 6:
+            raise ValueError(
+                f"'{self.key}' must have shape (N, 6), (B, N, 6) or (B, T, N, 6) [xyz, rgb], got {tuple(cloud.shape)}"
+            )
+        leading = cloud.shape[:-2]
+        cloud = cloud.float().flatten(0, -3)  # (B * T, N, 6)
         bad = ~torch.isfinite(cloud).all(dim=-1)
         if bad.any():
             raise ValueError(f"'{self.key}' contains {int(bad.sum())} points with NaN or inf values")
@@ -70,13 +75,13 @@ class HEPPointCloudProcessorStep(ObservationProcessorStep):
                 kept = crop_to_workspace(points, self.workspace_min, self.workspace_max)
                 if kept.shape[0] == 0:
                     raise ValueError(
-                        f"'{self.key}' (batch element {b}) has no point inside the workspace "
+                        f"'{self.key}' (cloud {b} of the flattened batch) has no point inside the workspace "
                         f"{self.workspace_min}..{self.workspace_max}: check the camera extrinsics and the crop box"
                     )
                 out.append(sample_points(kept, self.num_points, method="random"))
             cloud = torch.stack(out)
         observation = dict(observation)
-        observation[self.key] = cloud
+        observation[self.key] = cloud.reshape(*leading, *cloud.shape[-2:])
         return observation
 
     def get_config(self) -> dict[str, Any]:

@@ -1,0 +1,50 @@
+"""Pre- and post-processing pipelines of the DP3-style baseline (``make_dp3_pre_post_processors``).
+
+Input:  rename -> add batch dim -> HEP's point-cloud step (validate, crop to the workspace, fixed size) -> device
+        -> normalize.  Output: unnormalize -> cpu.
+The same steps and registry names as HEP's pipelines, so lerobot-eval and fine-tuning overrides work alike. Only
+``observation.state`` and ``action`` get stats (min-max per dimension by default); the cloud stays metric.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from lerobot.processor import (
+    PolicyAction,
+    PolicyProcessorPipeline,
+    make_default_policy_processor_steps,
+    make_policy_processor_pipelines,
+)
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from ...policy.processor_hep import HEPPointCloudProcessorStep
+from .configuration_dp3 import DP3Config
+
+
+def make_dp3_pre_post_processors(
+    config: DP3Config,
+    dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """Build the pipelines (see the module docstring); ``dataset_stats`` None when ``from_pretrained`` restores them."""
+    stats = None
+    if dataset_stats is not None:
+        missing = [key for key in (OBS_STATE, ACTION) if key not in dataset_stats]
+        if missing:
+            raise ValueError(f"dataset stats have no entry for {missing} (have {sorted(dataset_stats)})")
+        stats = {key: dataset_stats[key] for key in (OBS_STATE, ACTION)}
+    steps = make_default_policy_processor_steps(config, stats)
+    point_cloud = HEPPointCloudProcessorStep(
+        workspace_min=tuple(config.workspace_min),
+        workspace_max=tuple(config.workspace_max),
+        num_points=config.num_points,
+    )
+    return make_policy_processor_pipelines(
+        input_steps=[steps.rename_observations, steps.add_batch_dim, point_cloud, steps.to_device, steps.normalize],
+        output_steps=[steps.unnormalize, steps.to_cpu],
+    )
