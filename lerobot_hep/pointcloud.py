@@ -89,6 +89,13 @@ def depth_to_points(depth, intrinsics, cam_to_base, rgb=None, max_depth: float |
     return torch.cat([xyz, col[:, :3]], dim=-1)
 
 
+def check_workspace_box(bounds_min, bounds_max) -> None:
+    """Raise ``ValueError`` unless both corners have 3 entries and ``bounds_min < bounds_max`` on every axis."""
+    lo, hi = tuple(bounds_min), tuple(bounds_max)
+    if len(lo) != 3 or len(hi) != 3 or any(b <= a for a, b in zip(lo, hi, strict=True)):
+        raise ValueError(f"workspace_min {lo} must be below workspace_max {hi} on every axis")
+
+
 def crop_to_workspace(points: Tensor, bounds_min, bounds_max) -> Tensor:
     """Keep the rows of ``points`` (M, C>=3) whose xyz lies inside the closed box ``[bounds_min, bounds_max]``."""
     lo = _t(bounds_min).to(points.device)

@@ -20,7 +20,7 @@ from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from ..pointcloud import OBS_POINT_CLOUD
+from ..pointcloud import OBS_POINT_CLOUD, check_workspace_box
 from .geometry import POSE_LAYOUTS, PoseLayout
 from .keyframes import KeyframeRule
 
@@ -135,9 +135,8 @@ class HEPConfig(PreTrainedConfig):
             raise ValueError("HEP reads one point-cloud step (n_obs_steps=1); use n_state_history for gripper history")
         if self.n_state_history < 1:
             raise ValueError(f"n_state_history must be >= 1, got {self.n_state_history}")
+        check_workspace_box(self.workspace_min, self.workspace_max)
         lo, hi = self.workspace_min, self.workspace_max
-        if len(lo) != 3 or len(hi) != 3 or any(b <= a for a, b in zip(lo, hi, strict=True)):
-            raise ValueError(f"workspace_min {lo} must be below workspace_max {hi} on every axis")
         if abs((hi[0] - lo[0]) - (hi[1] - lo[1])) > 1e-9:
             raise ValueError(
                 "the workspace must be square in x and y (got extents "
