@@ -19,7 +19,8 @@ Each finished row is appended to ``<out>/grid.jsonl``; rows already there are sk
 resumed by rerunning the same command (the interrupted row is redone from scratch). Demo datasets are cached under
 ``<out>/data/<task>_<demos>`` (demo seeds from 0, the suite's video camera stored for the diffusion baseline);
 evaluation uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same
-``--steps`` and batch size. ``wall_s`` is training + evaluation time (demo generation is cached and excluded).
+``--steps`` and batch size. ``wall_s`` is training + evaluation time, split into ``train_wall_s`` and ``eval_wall_s``
+(demo generation is cached and excluded).
 Afterwards ``<out>/grid.md`` (Wilson 95 % intervals) and ``<out>/success_vs_demos.png`` are written.
 """
 
@@ -71,7 +72,22 @@ DIFFUSION = ["--policy.type=diffusion", "--policy.down_dims=[64,128,256]", "--po
              "--policy.n_action_steps=8", "--policy.n_obs_steps=2", "--policy.drop_n_last_frames=7",
              "--policy.scheduler_warmup_steps=50", "--policy.device=cpu", "--policy.push_to_hub=false",
              f"--batch_size={BATCH_SIZE}", "--num_workers=1"]
-METHODS = [*HEP_METHODS, "diffusion"]
+# The DP3-style point-cloud baseline (lerobot_hep.baselines.dp3, docs/dp3.md) at its defaults, cropped to the same
+# workspace box as HEP's preset of the suite, with the CPU preset's schedule: lr 5e-4, 50 warm-up steps.
+DP3 = ["--policy.type=dp3", "--policy.optimizer_lr=5e-4", "--policy.scheduler_warmup_steps=50", "--policy.device=cpu",
+       "--policy.push_to_hub=false", f"--batch_size={BATCH_SIZE}", "--num_workers=1"]
+METHODS = [*HEP_METHODS, "dp3", "diffusion"]
+
+
+def method_args(method: str, preset: Path) -> list[str]:
+    """lerobot-train flags of a grid method (HEP variants read the suite's CPU preset ``preset``)."""
+    if method == "diffusion":
+        return DIFFUSION
+    if method == "dp3":
+        box = json.loads(preset.read_text())["policy"]
+        return [*DP3, *(f"--policy.{k}=[{','.join(map(str, box[k]))}]" for k in ("workspace_min", "workspace_max")
+                        if k in box)]
+    return [f"--config_path={preset}", *HEP_METHODS[method]]
 
 
 def suite_of(task: str) -> str:
@@ -116,12 +132,13 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     row_dir.mkdir(parents=True)
     start = time.time()
     env_type, preset, eval_args, _ = SUITES[suite_of(task)]
-    base = DIFFUSION if method == "diffusion" else [f"--config_path={preset}", *HEP_METHODS[method]]
+    base = method_args(method, preset)
     checkpoint = row_dir / "train" / "checkpoints" / "last" / "pretrained_model"
     run_stage([console_script("lerobot-train"), *base, f"--dataset.repo_id=local/{task}_{demos}",
                f"--dataset.root={data}", f"--output_dir={row_dir / 'train'}", f"--job_name={method}_{task}_{demos}",
                f"--steps={steps}", f"--save_freq={steps}", f"--log_freq={max(1, min(50, steps // 10))}",
                f"--seed={seed}", "--wandb.enable=false"], row_dir / "train.log")
+    train_wall = time.time() - start
     run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
                f"--env.task={task}", *eval_args, f"--eval.n_episodes={episodes}",
                f"--eval.batch_size={min(2, episodes)}", f"--seed={EVAL_SEED0 + 1000 * seed}",
@@ -134,7 +151,8 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     success = float(overall["pc_success"]) / 100
     lo, hi = wilson_interval(success * n, n)
     return {"task": task, "method": method, "demos": demos, "success": success, "seed": seed, "episodes": n,
-            "train_steps": steps, "wall_s": round(time.time() - start, 1), "ci_low": lo, "ci_high": hi,
+            "train_steps": steps, "wall_s": round(time.time() - start, 1), "train_wall_s": round(train_wall, 1),
+            "eval_wall_s": round(time.time() - start - train_wall, 1), "ci_low": lo, "ci_high": hi,
             "train_range": setting}
 
 

@@ -61,3 +61,13 @@ def test_suite_of_tasks_and_refusals(tmp_path):
         run_grid.main(["--tasks", "reach_target,nope", "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match="not Meta-World's"):
         run_grid.main(["--tasks", "push-v3", "--object-yaw-range", "0,90", "--out", str(tmp_path)])
+
+
+def test_dp3_rows_crop_to_the_suite_box():
+    _, sim_preset, *_ = run_grid.SUITES["sim"]
+    _, mw_preset, *_ = run_grid.SUITES["metaworld"]
+    assert run_grid.method_args("dp3", sim_preset) == run_grid.DP3  # HEP's default box, which DP3Config shares
+    mw = run_grid.method_args("dp3", mw_preset)
+    assert "--policy.workspace_min=[-0.35,0.35,-0.02]" in mw and "--policy.workspace_max=[0.35,1.05,0.5]" in mw
+    assert run_grid.method_args("hep_no_ft", sim_preset) == [f"--config_path={sim_preset}",
+                                                              "--policy.use_frame_transfer=false"]
