@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from lerobot_hep.presets import preset_path
 from tests.policy.synthetic_data import make_dataset
 
 spec = importlib.util.spec_from_file_location(
@@ -23,7 +24,7 @@ def dataset(tmp_path_factory):
 
 
 def test_label_statistics_find_the_ambiguous_closed_loop_labels(dataset):
-    policy, ds, _ = diagnose.build_policy(dataset, diagnose.REPO / "configs" / "hep_cpu.json", {"num_points": 128})
+    policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128})
     stats = diagnose.label_statistics(policy, ds, iou_threshold=0.9)
     # every synthetic episode shows one static cloud for its 30 frames: all pairs are near-identical, and the pairs
     # that straddle a keyframe carry labels more than one voxel apart

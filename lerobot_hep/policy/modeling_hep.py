@@ -282,8 +282,9 @@ class HEPModel(nn.Module):
 
         ``state`` ``(B, D)``: the current (normalized) end-effector state, required with ``keypose_gripper_input``;
         its gripper entry (invariant) becomes one more per-point channel.
-        Equivariant: rotating the cloud by 90 degrees about the workspace axis rotates the logit grid; shifting it
-        by whole voxels shifts the grid.
+        Equivariant: rotating the cloud by 90 degrees about the workspace axis rotates the logit grid. Shifting it by
+        whole voxels shifts the grid only approximately: the U-Net's zero padding and 2x2x2 pooling see where the
+        scene sits in the grid.
         """
         c = self.config
         if c.keypose_gripper_input:
