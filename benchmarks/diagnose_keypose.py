@@ -17,6 +17,11 @@ Before training it prints (and writes as the first row) the label statistics of 
 labels fall outside the workspace box (clamped onto the grid border), and how often two frames of one episode with
 near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
 one voxel apart (the ambiguity of closed-loop labels at a gripper change).
+
+``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
+one row with the keypose error and the position error of the executed actions (the first ``n_action_steps`` of each
+chunk, against the demonstrated ones), sampled from the predicted keypose and from the demonstrated one; ``--set``
+then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``).
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from pathlib import Path
 import torch
 from lerobot.configs import FeatureType
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from lerobot.utils.constants import OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.feature_utils import dataset_to_policy_features
 from tqdm import tqdm
 
@@ -100,6 +105,28 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
     }
 
 
+@torch.no_grad()
+def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: int) -> dict:
+    """Keypose and executed-action position errors (metres) of ``policy`` on every frame of ``dataset``."""
+    c, table = policy.config, policy._keyframe_table()
+    keypose_err, action_err = [], {"predicted": [], "demonstrated": []}
+    for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
+        index, obs = batch["index"], pre({k: batch[k] for k in (OBS_POINT_CLOUD, OBS_STATE)})
+        states = policy._normalize(table.state_history(index, c.n_state_history), OBS_STATE)
+        target = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps, :3]
+        truth = table.keypose(index)
+        keypose_err.append((policy.predict_keypose(obs) - truth).norm(dim=-1))
+        for name, keypose in (("predicted", None), ("demonstrated", truth)):
+            actions, _ = policy.model.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
+            action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
+    row = {"frames": len(table.next_keyframe), "keypose_error_m": float(torch.cat(keypose_err).mean())}
+    for name, errs in action_err.items():
+        e = torch.cat(errs)
+        row[f"action_error_m/{name}_keypose"] = float(e.mean())
+        row[f"last_action_error_m/{name}_keypose"] = float(e[:, -1].mean())
+    return row
+
+
 def module_groups(policy: HEPPolicy) -> dict[str, list[torch.nn.Parameter]]:
     m = policy.model
     head = list(m.high_unet.head.parameters())
@@ -117,6 +144,30 @@ def grad_norm(params) -> float:
     return float(torch.cat(grads).norm()) if grads else 0.0
 
 
+def judge_checkpoint(args, overrides: dict) -> None:
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.processor import NormalizerProcessorStep
+
+    from lerobot_hep.policy.modeling_hep import make_noise_scheduler
+
+    policy = HEPPolicy.from_pretrained(args.checkpoint)
+    for k, v in overrides.items():
+        setattr(policy.config, k, v)
+    policy.model.noise_scheduler = make_noise_scheduler(policy.config)
+    policy.eval()
+    dataset = LeRobotDataset("local/heldout", root=args.root)
+    policy.use_keyframes_from(args.root)
+    pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(args.checkpoint))
+    # targets normalized with the checkpoint's (training) stats, as the preprocessor normalizes the observation
+    normalizer = next(step for step in pre.steps if isinstance(step, NormalizerProcessorStep))
+    policy._target_stats = {k: normalizer._tensor_stats[k] for k in (OBS_STATE, ACTION)}
+    row = {"checkpoint": str(args.checkpoint), "root": str(args.root), "settings": overrides,
+           **heldout_errors(policy, dataset, pre, args.batch_size)}
+    print(json.dumps(row))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(row) + "\n")
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--root", type=Path, required=True, help="LeRobotDataset root (e.g. from lerobot_hep.sim.generate)")
@@ -129,11 +180,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--iou", type=float, default=0.9,
                    help="occupancy IoU above which two clouds count as near-identical")
     p.add_argument("--no-labels", action="store_true", help="skip the label statistics")
-    p.add_argument("--high-only", action="store_true", help="train the high level alone (L_high; twice as fast)")
+    p.add_argument("--high-only", action="store_true", help="train the high level alone (L_high)")
+    p.add_argument("--checkpoint", type=Path, default=None, help="judge this pretrained_model on --root instead")
     p.add_argument("--out", type=Path, required=True, help="JSON-lines output (overwritten)")
     args = p.parse_args(argv)
     overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
     torch.manual_seed(args.seed)
+    if args.checkpoint is not None:
+        return judge_checkpoint(args, overrides)
     policy, dataset, pre = build_policy(args.root, args.preset, overrides)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     sink = args.out.open("w")

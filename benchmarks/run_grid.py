@@ -64,7 +64,7 @@ HEP_METHODS = {
 # LeRobot's diffusion policy (observation.state + observation.images.front), smaller than its default for CPU:
 # UNet (64,128,256) instead of (512,1024,2048), ResNet18 from scratch with GroupNorm (no download) on the front
 # camera resized to 84x112 (no crop), horizon 16 / 8 action steps / 2 obs steps (the Diffusion Policy paper's
-# setting), and HEP's CPU-preset optimizer schedule and sampler: lr 5e-4, 50 warm-up steps, DDIM with 10 steps.
+# setting), HEP's CPU-preset optimizer schedule (lr 5e-4, 50 warm-up steps) and DDIM with 10 steps.
 DIFFUSION = ["--policy.type=diffusion", "--policy.down_dims=[64,128,256]", "--policy.pretrained_backbone_weights=null",
              "--policy.crop_shape=null", "--policy.resize_shape=[84,112]", "--policy.use_group_norm=true",
              "--policy.optimizer_lr=5e-4", "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10",

@@ -3,7 +3,7 @@
     python examples/1_generate_demos.py --task pick_lift --episodes 10 --root outputs/examples/demos
     python examples/2_train_hep.py --root outputs/examples/demos --steps 300 --output outputs/examples/hep
 
-The policy settings come from the CPU preset ``lerobot_hep/configs/hep_cpu.json`` (16^3 grid, C4, DDIM-10); the
+The policy settings come from the CPU preset ``lerobot_hep/configs/hep_cpu.json`` (16^3 grid, C4, DDPM-100); the
 paper-size defaults are ``HEPConfig()``'s. The loss is ``L_high`` (cross-entropy of the keypose voxel) + ``L_low`` (the
 diffusion noise-prediction loss in the keypose's frame); both are printed. The saved folder loads with
 ``HEPPolicy.from_pretrained`` and LeRobot's ``make_pre_post_processors`` (see ``3_evaluate_hep.py``).

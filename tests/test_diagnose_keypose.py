@@ -47,3 +47,20 @@ def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
     assert keys <= set(steps[0])
     assert steps[0]["head_weight_norm"] == 0.0 and steps[2]["head_weight_norm"] > 0  # zero-initialised, then trained
     assert steps[0]["grad_norm/head"] > 0 and steps[0]["grad_norm/low_level"] > 0
+
+
+def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path):
+    from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
+
+    policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
+                                                                          "num_inference_steps": 2})
+    pre, post = make_hep_pre_post_processors(policy.config, ds.meta.stats)
+    for part in (policy, pre, post):
+        part.save_pretrained(tmp_path / "ckpt")
+    out = tmp_path / "heldout.jsonl"
+    diagnose.main(["--root", str(dataset), "--checkpoint", str(tmp_path / "ckpt"), "--batch-size", "30",
+                   "--set", 'noise_scheduler_type="DDIM"', "--out", str(out)])
+    row = json.loads(out.read_text())
+    assert row["frames"] == 60 and row["settings"] == {"noise_scheduler_type": "DDIM"}
+    for key in ("keypose_error_m", "action_error_m/predicted_keypose", "last_action_error_m/demonstrated_keypose"):
+        assert 0 < row[key] < 1, key  # metres, finite: an untrained policy is off, but inside the workspace scale
