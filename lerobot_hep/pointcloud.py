@@ -96,6 +96,18 @@ def check_workspace_box(bounds_min, bounds_max) -> None:
         raise ValueError(f"workspace_min {lo} must be below workspace_max {hi} on every axis")
 
 
+def check_point_cloud_feature(input_features: Mapping, policy: str) -> None:
+    """Raise ``ValueError`` naming the problem unless ``input_features`` has an ``(N, 6)`` ``OBS_POINT_CLOUD``."""
+    cloud = input_features.get(OBS_POINT_CLOUD)
+    if cloud is None:
+        raise ValueError(
+            f"{policy} needs a point-cloud input feature '{OBS_POINT_CLOUD}' of shape (N, 6); "
+            f"got inputs {sorted(input_features)}"
+        )
+    if len(cloud.shape) != 2 or cloud.shape[1] != 6:
+        raise ValueError(f"'{OBS_POINT_CLOUD}' must have shape (N, 6) [xyz, rgb], got {tuple(cloud.shape)}")
+
+
 def crop_to_workspace(points: Tensor, bounds_min, bounds_max) -> Tensor:
     """Keep the rows of ``points`` (M, C>=3) whose xyz lies inside the closed box ``[bounds_min, bounds_max]``."""
     lo = _t(bounds_min).to(points.device)

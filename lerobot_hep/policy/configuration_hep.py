@@ -20,7 +20,7 @@ from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from ..pointcloud import OBS_POINT_CLOUD, check_workspace_box
+from ..pointcloud import check_point_cloud_feature, check_workspace_box
 from .geometry import POSE_LAYOUTS, PoseLayout
 from .keyframes import KeyframeRule
 
@@ -211,14 +211,7 @@ class HEPConfig(PreTrainedConfig):
     def validate_features(self) -> None:
         """Check the three features HEP needs, naming the one that is missing or ill-shaped."""
         dim = self.layout.dim
-        cloud = self.input_features.get(OBS_POINT_CLOUD)
-        if cloud is None:
-            raise ValueError(
-                f"HEP needs a point-cloud input feature '{OBS_POINT_CLOUD}' of shape (N, 6); "
-                f"got inputs {sorted(self.input_features)}"
-            )
-        if len(cloud.shape) != 2 or cloud.shape[1] != 6:
-            raise ValueError(f"'{OBS_POINT_CLOUD}' must have shape (N, 6) [xyz, rgb], got {tuple(cloud.shape)}")
+        check_point_cloud_feature(self.input_features, "HEP")
         state = self.input_features.get(OBS_STATE)
         if state is None or state.type is not FeatureType.STATE:
             raise ValueError(f"HEP needs '{OBS_STATE}' (end-effector pose, layout {self.action_layout}) as an input")

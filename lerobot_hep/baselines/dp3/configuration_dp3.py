@@ -25,7 +25,7 @@ from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from ...pointcloud import OBS_POINT_CLOUD, check_workspace_box
+from ...pointcloud import check_point_cloud_feature, check_workspace_box
 
 
 @PreTrainedConfig.register_subclass("dp3")
@@ -133,14 +133,7 @@ class DP3Config(PreTrainedConfig):
 
     def validate_features(self) -> None:
         """Check the point cloud, state and action features, naming the one that is missing or ill-shaped."""
-        cloud = self.input_features.get(OBS_POINT_CLOUD)
-        if cloud is None:
-            raise ValueError(
-                f"DP3 needs a point-cloud input feature '{OBS_POINT_CLOUD}' of shape (N, 6); "
-                f"got inputs {sorted(self.input_features)}"
-            )
-        if len(cloud.shape) != 2 or cloud.shape[1] != 6:
-            raise ValueError(f"'{OBS_POINT_CLOUD}' must have shape (N, 6) [xyz, rgb], got {tuple(cloud.shape)}")
+        check_point_cloud_feature(self.input_features, "DP3")
         state = self.input_features.get(OBS_STATE)
         if state is None or state.type is not FeatureType.STATE or len(state.shape) != 1:
             raise ValueError(f"DP3 needs a 1-D '{OBS_STATE}' input feature; got inputs {sorted(self.input_features)}")
