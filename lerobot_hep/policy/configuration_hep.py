@@ -35,9 +35,26 @@ SUPPORTED_NORMALIZATION = {
 }
 
 
+class AdamWWarmupCosinePresets:
+    """lerobot-train's optimizer and schedule presets from a config's ``optimizer_*`` and ``scheduler_*`` fields
+    (AdamW with gradient clipping; a diffusers schedule after linear warm-up), shared by this plugin's policies."""
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            eps=self.optimizer_eps,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> DiffuserSchedulerConfig:
+        return DiffuserSchedulerConfig(name=self.scheduler_name, num_warmup_steps=self.scheduler_warmup_steps)
+
+
 @PreTrainedConfig.register_subclass("hep")
 @dataclass
-class HEPConfig(PreTrainedConfig):
+class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     """Hierarchical Equivariant Policy. Every field has a one-line meaning; groups follow the paper's parts.
 
     Inputs: ``observation.point_cloud`` ``(N, 6)`` (xyz in metres in the robot-base frame, rgb in [0, 1]) and
@@ -195,18 +212,6 @@ class HEPConfig(PreTrainedConfig):
     @property
     def reward_delta_indices(self) -> None:
         return None
-
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(
-            lr=self.optimizer_lr,
-            betas=self.optimizer_betas,
-            eps=self.optimizer_eps,
-            weight_decay=self.optimizer_weight_decay,
-            grad_clip_norm=self.optimizer_grad_clip_norm,
-        )
-
-    def get_scheduler_preset(self) -> DiffuserSchedulerConfig:
-        return DiffuserSchedulerConfig(name=self.scheduler_name, num_warmup_steps=self.scheduler_warmup_steps)
 
     def validate_features(self) -> None:
         """Check the three features HEP needs, naming the one that is missing or ill-shaped."""

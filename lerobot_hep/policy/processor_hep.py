@@ -123,7 +123,16 @@ def make_hep_pre_post_processors(
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
     """Build HEP's pipelines (see the module docstring for the step order and the normalization)."""
-    steps = make_default_policy_processor_steps(config, equivariant_normalization_stats(dataset_stats, config))
+    return point_cloud_policy_pipelines(config, equivariant_normalization_stats(dataset_stats, config))
+
+
+def point_cloud_policy_pipelines(config, stats: dict | None) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """LeRobot's default steps around :class:`HEPPointCloudProcessorStep` (crop + resample to ``config.num_points``
+    in ``config``'s workspace box), normalizing with ``stats``; shared by every point-cloud policy of this plugin."""
+    steps = make_default_policy_processor_steps(config, stats)
     point_cloud = HEPPointCloudProcessorStep(
         workspace_min=tuple(config.workspace_min),
         workspace_max=tuple(config.workspace_max),

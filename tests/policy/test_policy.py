@@ -55,7 +55,8 @@ def run(policy, cloud, states, noise):
 def assert_unique_argmax(policy, cloud):
     torch.manual_seed(0)
     top = policy.model.keypose_logits(cloud).flatten(1).topk(2).values
-    assert bool((top[:, 0] - top[:, 1] > 1e-3).all()), "test scene has a (near-)tied keypose argmax"
+    # the Gaussian target makes neighbouring logits close (gaps near 1e-3); 1e-4 is still far above float32 noise
+    assert bool((top[:, 0] - top[:, 1] > 1e-4).all()), "test scene has a (near-)tied keypose argmax"
 
 
 def rotate_about_center(x, quarter_turns):

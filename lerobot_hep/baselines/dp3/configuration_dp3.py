@@ -22,15 +22,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
-from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from ...pointcloud import check_point_cloud_feature, check_workspace_box
+from ...policy.configuration_hep import AdamWWarmupCosinePresets
 
 
 @PreTrainedConfig.register_subclass("dp3")
 @dataclass
-class DP3Config(PreTrainedConfig):
+class DP3Config(AdamWWarmupCosinePresets, PreTrainedConfig):
     """DP3-style point-cloud diffusion policy (see the module docstring for what differs from the paper).
 
     Inputs: ``observation.point_cloud`` ``(N, 6)`` (xyz metres in the robot-base frame, rgb in [0, 1]) and
@@ -118,18 +118,6 @@ class DP3Config(PreTrainedConfig):
     @property
     def reward_delta_indices(self) -> None:
         return None
-
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(
-            lr=self.optimizer_lr,
-            betas=self.optimizer_betas,
-            eps=self.optimizer_eps,
-            weight_decay=self.optimizer_weight_decay,
-            grad_clip_norm=self.optimizer_grad_clip_norm,
-        )
-
-    def get_scheduler_preset(self) -> DiffuserSchedulerConfig:
-        return DiffuserSchedulerConfig(name=self.scheduler_name, num_warmup_steps=self.scheduler_warmup_steps)
 
     def validate_features(self) -> None:
         """Check the point cloud, state and action features, naming the one that is missing or ill-shaped."""

@@ -14,12 +14,10 @@ import torch
 from lerobot.processor import (
     PolicyAction,
     PolicyProcessorPipeline,
-    make_default_policy_processor_steps,
-    make_policy_processor_pipelines,
 )
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from ...policy.processor_hep import HEPPointCloudProcessorStep
+from ...policy.processor_hep import point_cloud_policy_pipelines
 from .configuration_dp3 import DP3Config
 
 
@@ -37,13 +35,4 @@ def make_dp3_pre_post_processors(
         if missing:
             raise ValueError(f"dataset stats have no entry for {missing} (have {sorted(dataset_stats)})")
         stats = {key: dataset_stats[key] for key in (OBS_STATE, ACTION)}
-    steps = make_default_policy_processor_steps(config, stats)
-    point_cloud = HEPPointCloudProcessorStep(
-        workspace_min=tuple(config.workspace_min),
-        workspace_max=tuple(config.workspace_max),
-        num_points=config.num_points,
-    )
-    return make_policy_processor_pipelines(
-        input_steps=[steps.rename_observations, steps.add_batch_dim, point_cloud, steps.to_device, steps.normalize],
-        output_steps=[steps.unnormalize, steps.to_cpu],
-    )
+    return point_cloud_policy_pipelines(config, stats)
