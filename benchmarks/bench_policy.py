@@ -9,13 +9,23 @@ camera + 10-D state, no pretrained backbone download), measured in the same proc
     .venv/bin/python benchmarks/bench_policy.py                 # CPU preset + diffusion baseline
     .venv/bin/python benchmarks/bench_policy.py --paper         # also the paper config (slow on a CPU)
     .venv/bin/python benchmarks/bench_policy.py --device cuda --paper
+    .venv/bin/python benchmarks/bench_policy.py --baseline fb01b45    # HEP's CPU preset against that commit's code
+
+``--baseline REV`` checks ``REV`` out as a git worktree and times HEP's CPU preset on both trees in alternating
+subprocesses (``--pairs`` of them, each tree importing its own ``lerobot_hep``), then prints the medians and the
+ratios baseline / this tree (higher = this tree faster). Both trees run in the same sitting on the same cores, so the
+ratios hold even where the machine's absolute speed differs.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -151,6 +161,39 @@ def bench_diffusion(device: str, batch: int, repeats: int, chunk_steps: tuple[in
     return out
 
 
+def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device: str) -> None:
+    """Time the CPU preset on this tree and on ``rev``'s, alternating, and print the medians and the ratios."""
+    from learning_curve import checkout
+
+    repo = Path(__file__).resolve().parents[1]
+    baseline_tree, sha = checkout(repo / "benchmarks" / "results", rev)
+    trees = {"this tree": repo, f"baseline {sha}": baseline_tree}
+    runs: dict[str, list[dict]] = {name: [] for name in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(pairs):
+            for name, tree in trees.items():
+                out = Path(tmp) / f"{i}_{sha if tree != repo else 'this'}.json"
+                env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")])}
+                subprocess.run([sys.executable, __file__, "--hep-cpu-only", "--device", device, "--batch", str(batch),
+                                "--repeats", str(repeats), "--json", str(out)], env=env, check=True,
+                               stdout=subprocess.DEVNULL)
+                figures = json.loads(out.read_text())
+                if Path(figures["source"]).resolve() != (tree / "lerobot_hep").resolve():
+                    raise RuntimeError(f"{name} imported lerobot_hep from {figures['source']}, not from {tree}")
+                runs[name].append(figures["hep_cpu"])
+                print(f"pair {i + 1}/{pairs} {name}: " + ", ".join(
+                    f"{k} {runs[name][-1][k]:.1f}" for k in ("train_ms_per_sample", "chunk_ddim10_ms")), flush=True)
+    keys = ("train_ms_per_sample", "chunk_ddim10_ms", "chunk_ddpm100_ms")
+    medians = {name: {k: statistics.median(r[k] for r in rows) for k in keys} for name, rows in runs.items()}
+    base, this = medians[f"baseline {sha}"], medians["this tree"]
+    print(f"\n[HEP CPU preset, median of {pairs} alternating pairs, torch threads={torch.get_num_threads()}]")
+    print(f"  {'':24s} {'baseline ' + sha:>16s} {'this tree':>12s} {'ratio':>8s}")
+    for k in keys:
+        print(f"  {k:24s} {base[k]:16.1f} {this[k]:12.1f} {base[k] / this[k]:8.2f}")
+    print(f"  {'train samples/s':24s} {1e3 / base[keys[0]]:16.1f} {1e3 / this[keys[0]]:12.1f} "
+          f"{base[keys[0]] / this[keys[0]]:8.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -160,15 +203,21 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--diffusion-chunk-steps", default="100,10", help="sampling steps timed for the baseline")
     parser.add_argument("--json", type=Path, help="also write the figures here")
+    parser.add_argument("--baseline", metavar="REV", help="compare HEP's CPU preset with this git revision's code")
+    parser.add_argument("--pairs", type=int, default=3, help="alternating baseline/this-tree runs for --baseline")
+    parser.add_argument("--hep-cpu-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.manual_seed(0)
     print(f"device={args.device} torch threads={torch.get_num_threads()}")
+    if args.baseline:
+        return compare_with_baseline(args.baseline, args.pairs, args.batch, args.repeats, args.device)
     steps = tuple(int(s) for s in args.diffusion_chunk_steps.split(","))
     runs = {
         "hep_cpu": lambda: bench_hep("cpu", args.device, args.batch, args.repeats, train=True),
         **({"hep_paper": lambda: bench_hep("paper", args.device, args.batch, args.repeats, train=args.paper_train)}
            if args.paper else {}),
-        "diffusion": lambda: bench_diffusion(args.device, args.batch, args.repeats, steps),
+        **({} if args.hep_cpu_only else {"diffusion": lambda: bench_diffusion(args.device, args.batch, args.repeats,
+                                                                               steps)}),
     }
     results = {}
     for name, run in runs.items():  # print as soon as measured: the paper config takes minutes on a CPU
@@ -176,6 +225,14 @@ def main() -> None:
         print(f"\n[{name}]", flush=True)
         for key, value in results[name].items():
             print(f"  {key:28s} {value:12.2f}", flush=True)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        import lerobot_hep
+
+        args.json.write_text(json.dumps({"device": args.device, "source": str(Path(lerobot_hep.__file__).parent),
+                                         **results}, indent=2))
+    if args.hep_cpu_only:
+        return
     base = results["diffusion"]
     print("\n[ratios: diffusion / hep_cpu (higher = HEP faster)]")
     hep = results["hep_cpu"]
@@ -185,9 +242,6 @@ def main() -> None:
         print(f"  chunk HEP DDIM-10 vs 100     {base['chunk_100steps_ms'] / hep['chunk_ddim10_ms']:12.2f}")
     if "chunk_10steps_ms" in base:
         print(f"  chunk DDIM-10 vs 10 steps    {base['chunk_10steps_ms'] / hep['chunk_ddim10_ms']:12.2f}")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"device": args.device, **results}, indent=2))
 
 
 if __name__ == "__main__":

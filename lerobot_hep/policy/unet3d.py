@@ -23,6 +23,7 @@ import torch
 from escnn import nn as enn
 from torch import Tensor, nn
 
+from .conv3d import R3Conv
 from .voxelize import escnn_grid_to_xyz
 
 
@@ -50,14 +51,15 @@ def equivariant_conv3d(
     kernel_size: int = 3,
     padding: int | None = None,
     full_basis: bool | None = None,
-) -> enn.R3Conv:
-    """``R3Conv`` with 'same' padding by default; ``full_basis`` (default: only for the trivial group) -> complete
-    kernel basis, so ``N = 1`` is an ordinary ``Conv3d``."""
+) -> R3Conv:
+    """``R3Conv`` (escnn's, with a faster CPU backward: :mod:`.conv3d`) with 'same' padding by default;
+    ``full_basis`` (default: only for the trivial group) -> complete kernel basis, so ``N = 1`` is an ordinary
+    ``Conv3d``."""
     if full_basis is None:
         full_basis = in_type.fibergroup.order() == 1
     kwargs = _full_basis_kwargs(kernel_size) if full_basis else {}
     pad = kernel_size // 2 if padding is None else padding
-    return enn.R3Conv(in_type, out_type, kernel_size, padding=pad, **kwargs)
+    return R3Conv(in_type, out_type, kernel_size, padding=pad, **kwargs)
 
 
 def conv_block(

@@ -1,0 +1,78 @@
+"""escnn's ``R3Conv`` with a faster CPU backward pass: the same values, computed as two forward convolutions.
+
+On CPU, oneDNN computes the backward pass of ``conv3d`` on the policy's grids (16^3, a few dozen channels, batch 16)
+at 4-5 times the cost of the forward pass, about twice what its arithmetic needs. For a stride-1, undilated,
+ungrouped convolution both gradients are themselves convolutions that oneDNN's forward kernels run near peak:
+
+* ``grad_input  = conv_transpose3d(grad_output, weight)`` (the adjoint of the convolution);
+* ``grad_weight = conv3d(input^T, grad_output^T)^T``, ``^T`` swapping the batch and channel axes: the weight gradient
+  correlates each input channel with each output channel over the batch and the grid, which is a convolution whose
+  "batch" is the input channels and whose "kernel" is the output gradient.
+
+A training step of the CPU preset runs about 1.3 times as fast with it (``benchmarks/bench_policy.py --baseline``).
+Values agree with autograd's to float rounding (tests compare them), so equivariance and checkpoints are untouched;
+CUDA, eval mode and other convolution settings use escnn's own path.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from escnn import nn as enn
+from torch import Tensor
+
+
+class _Conv3dForwardGradients(torch.autograd.Function):
+    """``F.conv3d(x, weight, bias, padding=padding)`` (stride 1, no dilation, one group), gradients as convolutions."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, padding: tuple[int, int, int]) -> Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.padding, ctx.has_bias = padding, bias is not None
+        return F.conv3d(x, weight, bias, padding=padding)
+
+    @staticmethod
+    def backward(ctx, grad_out: Tensor):
+        x, weight = ctx.saved_tensors
+        need_x, need_w, need_b, _ = ctx.needs_input_grad
+        grad_x = grad_w = grad_b = None
+        if need_x:
+            grad_x = F.conv_transpose3d(grad_out, weight, padding=ctx.padding)
+        if need_w:
+            grad_w = F.conv3d(x.transpose(0, 1), grad_out.transpose(0, 1), padding=ctx.padding).transpose(0, 1)
+        if need_b and ctx.has_bias:
+            grad_b = grad_out.sum((0, 2, 3, 4))
+        return grad_x, grad_w, grad_b, None
+
+
+def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int | tuple[int, int, int] = 0) -> Tensor:
+    """``F.conv3d`` with stride 1: ``(B, C_in, D, H, W)`` x ``(C_out, C_in, k, k, k)`` -> ``(B, C_out, D', H', W')``.
+
+    On CPU with gradients enabled the backward pass runs as two forward convolutions (module doc); otherwise this is
+    ``F.conv3d``.
+    """
+    pad = (padding,) * 3 if isinstance(padding, int) else tuple(padding)
+    if x.device.type == "cpu" and torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
+        return _Conv3dForwardGradients.apply(x, weight, bias, pad)
+    return F.conv3d(x, weight, bias, padding=pad)
+
+
+class R3Conv(enn.R3Conv):
+    """``escnn.nn.R3Conv`` whose training-mode convolution is :func:`conv3d` (same filters, same values).
+
+    Only the plain case is rerouted: zero padding, stride 1, no dilation, one group. Eval mode keeps escnn's
+    cached expanded filter and ``F.conv3d``.
+    """
+
+    def forward(self, input: enn.GeometricTensor) -> enn.GeometricTensor:
+        plain = self.padding_mode == "zeros" and self.groups == 1 and _all_ones(self.stride, self.dilation)
+        if not (self.training and plain):
+            return super().forward(input)
+        if input.type != self.in_type:
+            raise ValueError("input GeometricTensor has the wrong field type for this convolution")
+        filter_, bias = self.expand_parameters()
+        return enn.GeometricTensor(conv3d(input.tensor, filter_, bias, self.padding), self.out_type)
+
+
+def _all_ones(*values: int | tuple[int, ...]) -> bool:
+    return all(v == 1 for value in values for v in (value if isinstance(value, tuple) else (value,)))

@@ -1,0 +1,64 @@
+"""The CPU fast-backward convolution gives autograd's values: outputs, input, weight and bias gradients."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from escnn import gspaces
+from escnn import nn as enn
+
+from lerobot_hep.policy.conv3d import R3Conv, conv3d
+
+
+def _grads(fn, x, weight, bias, grad_out):
+    x, weight, bias = (t.detach().clone().requires_grad_() for t in (x, weight, bias))
+    out = fn(x, weight, bias)
+    out.backward(grad_out)
+    return out.detach(), x.grad, weight.grad, bias.grad
+
+
+@pytest.mark.parametrize(("kernel", "padding", "grid"), [(3, 1, 6), (1, 0, 4), (4, 0, 4), (3, 0, 5)])
+def test_conv3d_matches_autograd(kernel, padding, grid):
+    g = torch.Generator().manual_seed(kernel * 10 + padding)
+    x = torch.randn(3, 5, grid, grid, grid, generator=g)
+    weight = torch.randn(7, 5, kernel, kernel, kernel, generator=g)
+    bias = torch.randn(7, generator=g)
+    out_side = grid + 2 * padding - kernel + 1
+    grad_out = torch.randn(3, 7, out_side, out_side, out_side, generator=g)
+    ours = _grads(lambda a, w, b: conv3d(a, w, b, padding), x, weight, bias, grad_out)
+    ref = _grads(lambda a, w, b: F.conv3d(a, w, b, padding=padding), x, weight, bias, grad_out)
+    for name, a, b in zip(("output", "grad_input", "grad_weight", "grad_bias"), ours, ref, strict=True):
+        assert a.shape == b.shape, name
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-4 * b.abs().max().item()), name
+
+
+def test_conv3d_without_grad_is_plain_conv():
+    x, weight = torch.randn(2, 3, 4, 4, 4), torch.randn(2, 3, 3, 3, 3)
+    with torch.no_grad():
+        assert torch.equal(conv3d(x, weight, None, 1), F.conv3d(x, weight, padding=1))
+
+
+def test_r3conv_trains_like_escnn():
+    """Same weights, same input: our R3Conv and escnn's give the same output and parameter gradients."""
+    gspace = gspaces.rot2dOnR3(4)
+    in_type = enn.FieldType(gspace, 2 * [gspace.regular_repr])
+    out_type = enn.FieldType(gspace, 3 * [gspace.regular_repr])
+    torch.manual_seed(0)
+    ours = R3Conv(in_type, out_type, 3, padding=1)
+    theirs = enn.R3Conv(in_type, out_type, 3, padding=1)
+    theirs.load_state_dict(ours.state_dict())
+    x = torch.randn(2, in_type.size, 6, 6, 6)
+    grad_out = torch.randn(2, out_type.size, 6, 6, 6)
+    results = []
+    for conv in (ours, theirs):
+        inp = x.clone().requires_grad_()
+        out = conv(enn.GeometricTensor(inp, in_type)).tensor
+        out.backward(grad_out)
+        results.append((out.detach(), inp.grad, *(p.grad for p in conv.parameters())))
+    for a, b in zip(*results, strict=True):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-5 * b.abs().max().item())
+    ours.eval(), theirs.eval()
+    with torch.no_grad():
+        assert torch.allclose(ours(enn.GeometricTensor(x, in_type)).tensor,
+                              theirs(enn.GeometricTensor(x, in_type)).tensor, atol=1e-5)
