@@ -10,6 +10,9 @@ A curve is identified by ``(task, demos, method, seed, rev)``: ``--method`` is o
 (``hep``, ``hep_no_stacked_voxel``, ...), ``--label`` names a variant made with extra ``--train-arg`` flags (e.g.
 ``--label lr1e-3 --train-arg=--policy.optimizer_lr=1e-3``), ``--rev`` runs training and evaluation on the code of
 that commit (checked out under ``<out>/worktrees/``, imported through ``PYTHONPATH``, with its own CPU preset).
+``--eval-variant NAME=FLAG`` (repeatable) also evaluates every checkpoint with the extra ``lerobot-eval`` flag and
+writes those rows as method ``<method>/<NAME>``: a paired comparison on the same training run, e.g.
+``--eval-variant trained=--policy.use_ema=false`` for the trained weights beside the EMA that plans by default.
 
 Training saves a checkpoint every ``--eval-every`` steps; each is evaluated with ``--eval-episodes`` episodes on seeds
 from ``run_grid.EVAL_SEED0 + 1000 * seed`` (disjoint from the demos'). Every evaluated checkpoint appends one row
@@ -90,14 +93,14 @@ def train(tree: Path, args, data: Path, run_dir: Path, env: dict) -> None:
     run_stage(cmd, run_dir / "train.log", env=env)
 
 
-def evaluate(args, checkpoint: Path, eval_dir: Path, env: dict) -> tuple[dict, float]:
+def evaluate(args, checkpoint: Path, eval_dir: Path, env: dict, extra: tuple[str, ...] = ()) -> tuple[dict, float]:
     env_type, _, eval_args, _ = SUITES[suite_of(args.task)]
     shutil.rmtree(eval_dir, ignore_errors=True)
     start = time.time()
     run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
                f"--env.task={args.task}", *eval_args, f"--eval.n_episodes={args.eval_episodes}",
                f"--eval.batch_size={min(2, args.eval_episodes)}", f"--seed={EVAL_SEED0 + 1000 * args.seed}",
-               f"--output_dir={eval_dir}", "--policy.device=cpu"], eval_dir.with_suffix(".log"), env=env)
+               f"--output_dir={eval_dir}", "--policy.device=cpu", *extra], eval_dir.with_suffix(".log"), env=env)
     return json.loads((eval_dir / "eval_info.json").read_text())["overall"], time.time() - start
 
 
@@ -118,6 +121,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--method", default="hep", choices=sorted(HEP_METHODS))
     p.add_argument("--label", default=None, help="row name of a --train-arg variant (default: --method)")
     p.add_argument("--train-arg", action="append", default=[], help="extra lerobot-train flag (repeatable)")
+    p.add_argument("--eval-variant", action="append", default=[], metavar="NAME=FLAG",
+                   help="also evaluate each checkpoint with this lerobot-eval flag, rows named <method>/NAME")
     p.add_argument("--rev", default=None, help="train and evaluate the code of this git revision")
     p.add_argument("--seed", type=int, default=0, help="training seed (evaluation seeds follow from it)")
     p.add_argument("--steps", type=int, default=2000)
@@ -139,6 +144,12 @@ def main(argv: list[str] | None = None) -> None:
         suite_of(args.task)
     except ValueError as e:
         raise SystemExit(str(e)) from None
+    variants = {"": ()}
+    for spec in args.eval_variant:
+        name, sep, flag = spec.partition("=")
+        if not (sep and name and flag.startswith("--")):
+            raise SystemExit(f"--eval-variant wants NAME=--flag=value, got {spec!r}")
+        variants["/" + name] = (flag,)
     tree, rev = checkout(out, args.rev)
     method = args.label or args.method
     pythonpath = os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
@@ -151,26 +162,29 @@ def main(argv: list[str] | None = None) -> None:
     train(tree, args, data, run_dir, env)
     logged = {r["step"]: r for r in train_rows(run_dir / "train.log")}
     for step in range(args.eval_every, args.steps + 1, args.eval_every):
-        ident = {"task": args.task, "demos": args.demos, "method": method, "seed": args.seed, "rev": rev, "step": step}
-        if tuple(ident.values()) in done:
-            print(f"{method} @ {rev} step {step}: already in {curves.name}, skipped", flush=True)
-            continue
-        checkpoint = run_dir / "train" / "checkpoints" / f"{step:06d}" / "pretrained_model"
-        if not checkpoint.is_dir():
-            raise SystemExit(f"missing checkpoint {checkpoint}: delete {run_dir} to retrain this curve")
-        overall, eval_wall = evaluate(args, checkpoint, run_dir / f"eval_{step:06d}", env)
-        from lerobot_hep.viz.plots import wilson_interval
+        for suffix, extra in variants.items():
+            ident = {"task": args.task, "demos": args.demos, "method": method + suffix, "seed": args.seed, "rev": rev,
+                     "step": step}
+            if tuple(ident.values()) in done:
+                print(f"{ident['method']} @ {rev} step {step}: already in {curves.name}, skipped", flush=True)
+                continue
+            checkpoint = run_dir / "train" / "checkpoints" / f"{step:06d}" / "pretrained_model"
+            if not checkpoint.is_dir():
+                raise SystemExit(f"missing checkpoint {checkpoint}: delete {run_dir} to retrain this curve")
+            eval_dir = run_dir / f"eval_{step:06d}{suffix.replace('/', '_')}"
+            overall, eval_wall = evaluate(args, checkpoint, eval_dir, env, extra)
+            from lerobot_hep.viz.plots import wilson_interval
 
-        n, success = int(overall["n_episodes"]), float(overall["pc_success"]) / 100
-        lo, hi = wilson_interval(success * n, n)
-        log = logged.get(step, {})
-        row = {**ident, "train_wall_s": log.get("train_wall_s"), "eval_wall_s": round(eval_wall, 1),
-               "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
-               **{k: log.get(k) for k in ("keypose_error_m", "loss_high", "loss_low")}}
-        with curves.open("a") as f:  # appended only once the row is complete
-            f.write(json.dumps(row) + "\n")
-        print(f"{method} @ {rev} step {step}: success {success:.2f} [{lo:.2f}, {hi:.2f}], keypose error "
-              f"{log.get('keypose_error_m')}, train {log.get('train_wall_s')} s", flush=True)
+            n, success = int(overall["n_episodes"]), float(overall["pc_success"]) / 100
+            lo, hi = wilson_interval(success * n, n)
+            log = logged.get(step, {})
+            row = {**ident, "train_wall_s": log.get("train_wall_s"), "eval_wall_s": round(eval_wall, 1),
+                   "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
+                   **{k: log.get(k) for k in ("keypose_error_m", "loss_high", "loss_low")}}
+            with curves.open("a") as f:  # appended only once the row is complete
+                f.write(json.dumps(row) + "\n")
+            print(f"{ident['method']} @ {rev} step {step}: success {success:.2f} [{lo:.2f}, {hi:.2f}], keypose error "
+                  f"{log.get('keypose_error_m')}, train {log.get('train_wall_s')} s", flush=True)
     report(out)
 
 

@@ -104,6 +104,13 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     use_frame_transfer: bool = True  # False: low level works in the workspace frame, the keypose is extra conditioning
     use_stacked_voxels: bool = True  # False: mean-pooled voxel features instead of the per-voxel PointNet
 
+    # --- Training-time augmentation (augmentation.py) and the weights that plan -------------------------------------
+    augment_yaw_deg: float = 0.0  # rotate each training scene about the workspace axis by U[-this, this] deg (0: off)
+    augment_shift_voxels: float = 0.0  # shift each training scene by U[-this, this] voxels per axis (0: off)
+    use_ema: bool = False  # plan with an exponential moving average of the weights (EquiDiff's); trained weights if off
+    ema_power: float = 0.75  # EMA warm-up: decay after n updates is 1 - (1 + n) ** -ema_power (EquiDiff's)
+    ema_max_decay: float = 0.9999  # cap on the EMA decay (EquiDiff's)
+
     # --- Diffusion (diffusers schedulers) ---------------------------------------------------------------------------
     noise_scheduler_type: str = "DDPM"  # "DDPM" (paper) or "DDIM" (fast sampler)
     num_train_timesteps: int = 100  # diffusion steps in training
@@ -163,6 +170,14 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"keypose_logit_scale must be > 0, got {self.keypose_logit_scale}")
         if self.keypose_target_sigma < 0:
             raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
+        if not 0 <= self.augment_yaw_deg <= 180:
+            raise ValueError(f"augment_yaw_deg must be in [0, 180] (180: the full circle), got {self.augment_yaw_deg}")
+        if self.augment_shift_voxels < 0:
+            raise ValueError(f"augment_shift_voxels must be >= 0, got {self.augment_shift_voxels}")
+        if self.ema_power <= 0 or not 0 <= self.ema_max_decay < 1:
+            raise ValueError(
+                f"need ema_power > 0 and 0 <= ema_max_decay < 1, got {self.ema_power} and {self.ema_max_decay}"
+            )
         if self.group_order < 1:
             raise ValueError(f"group_order must be >= 1 (the order of C_N), got {self.group_order}")
         for name in ("grid_size", "local_grid_size"):

@@ -23,6 +23,7 @@ from torch import Tensor, nn
 
 from .. import __version__
 from ..pointcloud import OBS_POINT_CLOUD
+from .augmentation import move_positions, random_scene_transforms, transform_scene
 from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
 from .frame_transfer import frame_transfer, inverse_frame_transfer
@@ -51,6 +52,8 @@ class HEPPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = HEPModel(config)
+        self.ema = WeightEMA(self.model) if config.use_ema else None
+        self.register_load_state_dict_pre_hook(_match_ema_to_config)
         self._dataset_root: Path | None = Path(dataset_meta.root) if getattr(dataset_meta, "root", None) else None
         self._target_stats = equivariant_normalization_stats(dataset_stats, config)
         self._keyframes: KeyframeTable | None = None
@@ -59,6 +62,18 @@ class HEPPolicy(PreTrainedPolicy):
     # --- LeRobot API -------------------------------------------------------------------------------------------------
     def get_optim_params(self):
         return self.model.parameters()
+
+    def update(self) -> None:
+        """Fold the weights just trained into the EMA (``use_ema``); lerobot-train calls this after each step."""
+        if self.ema is not None:
+            if not (self.training and self.ema.training):
+                raise RuntimeError("HEPPolicy.update() averages training weights: call it in train mode")
+            self.ema.update(self.model)
+
+    @property
+    def planner(self) -> HEPModel:
+        """The weights that plan: the EMA with ``use_ema``, else the trained model."""
+        return self.ema.module if self.ema is not None else self.model
 
     def reset(self):
         """Clear the state history and the action queue; call on ``env.reset()``."""
@@ -91,7 +106,10 @@ class HEPPolicy(PreTrainedPolicy):
         states = self._normalize(table.state_history(index, c.n_state_history), OBS_STATE).to(device)
         actions = self._normalize(actions, ACTION).to(device)
         keypose = table.keypose(index).to(device)  # xyz is not rescaled by the normalizer (metric frames)
-        loss_high, loss_low, keypose_error = self.model.compute_loss(batch[OBS_POINT_CLOUD], states, actions, keypose)
+        cloud = batch[OBS_POINT_CLOUD]
+        if c.augment_yaw_deg > 0 or c.augment_shift_voxels > 0:
+            cloud, (states, actions), keypose = self._augment(cloud, [states, actions], keypose)
+        loss_high, loss_low, keypose_error = self.model.compute_loss(cloud, states, actions, keypose)
         loss = c.high_level_loss_weight * loss_high + loss_low
         return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), "keypose_error_m": keypose_error}
 
@@ -103,10 +121,10 @@ class HEPPolicy(PreTrainedPolicy):
         ``observation.state`` (``(B, D)`` or ``(B, n_state_history, D)``). ``noise`` ``(B, horizon, D)`` fixes the
         initial diffusion sample (for reproducibility and equivariance tests).
         """
-        cloud, states = batch[OBS_POINT_CLOUD], self._states(batch)
-        logits = self.model.keypose_logits(cloud, states[:, -1])
-        keypose = self.model.keypose(logits)
-        actions, _ = self.model.generate(cloud, states, noise=noise, keypose=keypose)
+        cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
+        logits = planner.keypose_logits(cloud, states[:, -1])
+        keypose = planner.keypose(logits)
+        actions, _ = planner.generate(cloud, states, noise=noise, keypose=keypose)
         self._last_keypose_logits, self.last_keypose = logits, keypose
         return actions[:, : self.config.n_action_steps]
 
@@ -121,7 +139,7 @@ class HEPPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_keypose(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, 3)`` high-level keypose ``t_high`` in the robot-base frame (metres)."""
-        return self.model.keypose(self._keypose_logits(batch))
+        return self.planner.keypose(self._keypose_logits(batch))
 
     @torch.no_grad()
     def keypose_heatmap(self, batch: dict[str, Tensor]) -> Tensor:
@@ -137,7 +155,22 @@ class HEPPolicy(PreTrainedPolicy):
     # --- helpers -----------------------------------------------------------------------------------------------------
     def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
         state = self._states(batch)[:, -1] if self.config.keypose_gripper_input else None
-        return self.model.keypose_logits(batch[OBS_POINT_CLOUD], state)
+        return self.planner.keypose_logits(batch[OBS_POINT_CLOUD], state)
+
+    def _augment(self, cloud: Tensor, poses: list[Tensor], keypose: Tensor) -> tuple[Tensor, list[Tensor], Tensor]:
+        """A random yaw about the workspace axis and sub-voxel shift per sample (augmentation.py); a sample whose
+        keypose would leave the workspace grid keeps its scene as it is (its label would be clamped)."""
+        c, lo, hi = self.config, self.model.workspace_min, self.model.workspace_max
+        center = (lo + hi) / 2
+        yaw, shift = random_scene_transforms(
+            keypose.shape[0], c.augment_yaw_deg, c.augment_shift_voxels * (hi - lo) / c.grid_size, keypose.device
+        )
+        moved = move_positions(keypose, center, yaw, shift)
+        stay = ~((moved >= lo) & (moved < hi)).all(-1)
+        out_cloud, out_poses, out_keypose = transform_scene(cloud, poses, keypose, c.layout, center, yaw, shift)
+        for out, original in zip([out_cloud, *out_poses, out_keypose], [cloud, *poses, keypose], strict=True):
+            out[stay] = original[stay]
+        return out_cloud, out_poses, out_keypose
 
     def _states(self, batch: dict[str, Tensor]) -> Tensor:
         if len(self._queues[OBS_STATE]) > 0:
@@ -163,6 +196,22 @@ class HEPPolicy(PreTrainedPolicy):
     def _normalize(self, poses: Tensor, key: str) -> Tensor:
         stats = self._target_stats[key]
         return (poses - stats["mean"]) / stats["std"]
+
+
+def _match_ema_to_config(policy: HEPPolicy, state_dict: dict, prefix: str, *_) -> None:
+    """Load a checkpoint with or without an EMA into a policy with or without one, planning with what it holds.
+
+    ``use_ema=False`` drops a stored EMA (the trained weights plan: e.g. to compare both from one run); a checkpoint
+    written without an EMA gives the EMA its trained weights, rather than leaving it at its initialization.
+    """
+    ema, model = prefix + "ema.", prefix + "model."
+    if policy.ema is None:
+        for key in [k for k in state_dict if k.startswith(ema)]:
+            del state_dict[key]
+    elif not any(k.startswith(ema) for k in state_dict):
+        for key in [k for k in state_dict if k.startswith(model)]:
+            state_dict[ema + "module." + key[len(model):]] = state_dict[key]
+        state_dict[ema + "n_averaged"] = torch.tensor(1, dtype=torch.long)
 
 
 def _heatmap(logits: Tensor) -> Tensor:
@@ -205,6 +254,34 @@ def _refuse_version_0_1_checkpoints(module, state_dict, prefix, *_) -> None:
             f"lerobot-hep {__version__}, whose keypose head differs: retrain it, or load it in an environment with "
             "lerobot_policy_hep==0.1.0"
         )
+
+
+class WeightEMA(nn.Module):
+    """An exponential moving average of a :class:`HEPModel`'s weights (EquiDiff's EMA), itself a ``HEPModel``.
+
+    After ``n`` updates the decay is ``min(ema_max_decay, 1 - (1 + n) ** -ema_power)`` (0 at the first update, which
+    copies); batch-norm statistics are copied, not averaged, as EquiDiff does. (``torch.optim.swa_utils.AveragedModel``
+    would deep-copy the model, which escnn's group objects do not support, so the copy is built from the config.)
+    State: ``module.*`` (the averaged model) and ``n_averaged``.
+    """
+
+    def __init__(self, model: HEPModel) -> None:
+        super().__init__()
+        self.power, self.max_decay = model.config.ema_power, model.config.ema_max_decay
+        self.module = HEPModel(model.config).train(model.training)
+        self.module.load_state_dict(model.state_dict())
+        self.module.requires_grad_(False)
+        self.register_buffer("n_averaged", torch.tensor(0, dtype=torch.long))
+
+    @torch.no_grad()
+    def update(self, model: HEPModel) -> None:
+        decay = min(self.max_decay, 1.0 - (1.0 + float(self.n_averaged)) ** -self.power)
+        torch._foreach_lerp_(list(self.module.parameters()), list(model.parameters()), 1.0 - decay)
+        ours = dict(self.module.named_buffers())
+        for name, buffer in model.named_buffers():
+            if name.endswith(_LEARNED_BUFFERS):
+                ours[name].copy_(buffer)
+        self.n_averaged += 1
 
 
 class HEPModel(nn.Module):
