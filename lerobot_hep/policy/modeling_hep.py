@@ -28,6 +28,7 @@ from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
 from .frame_transfer import frame_transfer, inverse_frame_transfer
 from .keyframes import KeyframeTable
+from .module_hash import use_identity_hashing
 from .processor_hep import equivariant_normalization_stats
 from .stacked_voxel import StackedVoxelEncoder
 from .unet3d import EquivariantGridEncoder, EquivariantUNet3D
@@ -333,6 +334,7 @@ class HEPModel(nn.Module):
             n_groups=config.n_groups,
         )
         self.noise_scheduler = make_noise_scheduler(config)
+        use_identity_hashing(self)
         self._persist_learned_buffers_only()
         self.register_load_state_dict_pre_hook(_refuse_version_0_1_checkpoints)
         self.register_load_state_dict_post_hook(lambda module, _keys: module._refresh_cached_filters())
