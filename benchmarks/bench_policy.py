@@ -1,7 +1,8 @@
 """Speed of HEP's building blocks and of the whole policy, with LeRobot's diffusion policy as the baseline.
 
 Prints, for the CPU preset (lerobot_hep/configs/hep_cpu.json) and the paper config (HEPConfig defaults):
-  voxelization ms for 4k / 16k / 64k points, training ms per sample (batch 16 forward + backward + AdamW step),
+  voxelization ms for 4k / 16k / 64k points, training ms per sample (batch 16: what lerobot-train does per step:
+  train(), forward, backward, gradient clipping, AdamW step),
   inference ms per chunk with DDPM-100 and with the fast sampler (DDIM-10),
 and the same training / inference figures for LeRobot's ``diffusion`` policy (its default network, one 120x160
 camera + 10-D state, no pretrained backbone download), measured in the same process, then the ratios.
@@ -98,11 +99,13 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool) -
         keypose = states[:, -1, :3]
         optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
 
-        def step():
+        def step():  # what lerobot-train's update_policy does around the policy
+            model.train()
             high, low, _ = model.compute_loss(cloud, states, actions, keypose)
-            optimizer.zero_grad()
             (high + low).backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
             optimizer.step()
+            optimizer.zero_grad()
 
         out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
     model.eval()
@@ -143,11 +146,13 @@ def bench_diffusion(device: str, batch: int, repeats: int, chunk_steps: tuple[in
     }
     optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4)
 
-    def step():
+    def step():  # as for HEP: lerobot-train's update_policy
+        policy.train()
         loss, _ = policy.forward(batch_data)
-        optimizer.zero_grad()
         loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), 10.0)
         optimizer.step()
+        optimizer.zero_grad()
 
     out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
     policy.eval()

@@ -36,7 +36,7 @@ import time
 from pathlib import Path
 
 from lerobot_hep.commands import console_script, run_stage
-from run_grid import EVAL_SEED0, HEP_METHODS, SUITES, demos_dataset, load_rows, suite_of
+from run_grid import EVAL_BATCH_SIZE, EVAL_SEED0, HEP_METHODS, SUITES, demos_dataset, load_rows, suite_of
 
 REPO = Path(__file__).resolve().parents[1]
 KEY = ("task", "demos", "method", "seed", "rev", "step")
@@ -99,7 +99,8 @@ def evaluate(args, checkpoint: Path, eval_dir: Path, env: dict, extra: tuple[str
     start = time.time()
     run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
                f"--env.task={args.task}", *eval_args, f"--eval.n_episodes={args.eval_episodes}",
-               f"--eval.batch_size={min(2, args.eval_episodes)}", f"--seed={EVAL_SEED0 + 1000 * args.seed}",
+               f"--eval.batch_size={min(EVAL_BATCH_SIZE, args.eval_episodes)}",
+               f"--seed={EVAL_SEED0 + 1000 * args.seed}",
                f"--output_dir={eval_dir}", "--policy.device=cpu", *extra], eval_dir.with_suffix(".log"), env=env)
     return json.loads((eval_dir / "eval_info.json").read_text())["overall"], time.time() - start
 

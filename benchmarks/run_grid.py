@@ -50,6 +50,9 @@ SUITES = {
 }
 EVAL_SEED0 = 100_000  # demos use seeds 0.. (plus retries of failed ones); far below this
 BATCH_SIZE = 16  # hep_cpu.json's batch size, used for every method
+# lerobot-eval's parallel envs: one denoiser call then serves 10 episodes; on 2 cores about twice the episodes per
+# second of a batch of 2, with the same episode seeds (lerobot-eval seeds episode i with --seed + i either way)
+EVAL_BATCH_SIZE = 10
 
 # HEP variants: overrides on top of lerobot_hep/configs/hep_cpu.json; the ablations in the paper's order (best first).
 HEP_METHODS = {
@@ -141,7 +144,7 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     train_wall = time.time() - start
     run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
                f"--env.task={task}", *eval_args, f"--eval.n_episodes={episodes}",
-               f"--eval.batch_size={min(2, episodes)}", f"--seed={EVAL_SEED0 + 1000 * seed}",
+               f"--eval.batch_size={min(EVAL_BATCH_SIZE, episodes)}", f"--seed={EVAL_SEED0 + 1000 * seed}",
                f"--output_dir={row_dir / 'eval'}", "--policy.device=cpu"],
               row_dir / "eval.log")
     overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]

@@ -36,5 +36,13 @@ class InvalidCommandError(SafetyFault):
     """An action with NaN/inf entries or missing keys reached the robot."""
 
 
+class OutsideWorkspaceError(SafetyFault):
+    """At connect the measured TCP is outside the workspace box: jog the arm inside it (or fix the box) first."""
+
+
 class CalibrationError(ValueError):
     """A camera-extrinsics file or calibration data set is malformed."""
+
+
+class RobotCellError(ValueError):
+    """A robot-cell file (workspace box and speed limits, ``lerobot_hep.real.cell``) is missing or malformed."""

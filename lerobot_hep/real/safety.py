@@ -2,9 +2,15 @@
 
 ``clamp_command`` bounds every target: into the workspace box, then at most ``max_linear_speed * period`` metres
 and ``max_angular_speed * period`` radians away from the *measured* TCP pose (not the previous target, so a
-lagging arm can never be commanded further ahead, whatever the call rate). ``SafetyMonitor`` turns controller
-status and camera frame ages into faults: it stops the arm first, latches the fault (every later command is refused
-until reconnect) and raises an error that names it.
+lagging arm can never be commanded further ahead, whatever the call rate, and the first command after connect
+starts from where the arm really is: a far target becomes a ramp of bounded steps, never a jump).
+``check_tcp_in_workspace`` refuses a connect while the measured TCP is outside the box, naming axis and distance.
+``SafetyMonitor`` turns controller status and camera frame ages into faults: it stops the arm first, latches the
+fault (every later command is refused until reconnect) and raises an error that names it.
+
+Where the box and the speed limits come from: ``UR5eConfig`` (explicit ``--robot.workspace_min/max``,
+``--robot.max_linear/angular_speed`` or a robot-cell file, ``lerobot_hep.real.cell``; the MuJoCo scene's box only
+with ``backend="sim"``).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from .errors import (
     ConnectionLostError,
     EmergencyStopError,
     InvalidCommandError,
+    OutsideWorkspaceError,
     ProtectiveStopError,
     SafetyFault,
     StaleFrameError,
@@ -29,6 +36,10 @@ from .errors import (
 from .pose import project_to_so3
 
 logger = logging.getLogger(__name__)
+AXES = ("x", "y", "z")
+# At connect the measured TCP may be this far outside the box (servo tracking error after stopping on a face); the
+# first command pulls it back inside.
+CONNECT_TOLERANCE_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -80,6 +91,9 @@ def clamp_command(pos, rot, gripper, ref_pos, ref_rot, limits: SafetyLimits) -> 
     dist = float(np.linalg.norm(step))
     clamped_lin = dist > max_step
     out_pos = ref_pos + step * (max_step / dist) if clamped_lin else boxed
+    # A measured pose inside the box keeps the shortened step inside (the box is convex); one measured just outside
+    # (at most CONNECT_TOLERANCE_M at connect, tracking error later) must not yield a target outside: the box wins.
+    out_pos = np.clip(out_pos, limits.workspace_min, limits.workspace_max)
     rot = project_to_so3(rot)
     delta = Rotation.from_matrix(rot @ ref_rot.T).as_rotvec()
     angle = float(np.linalg.norm(delta))
@@ -87,6 +101,28 @@ def clamp_command(pos, rot, gripper, ref_pos, ref_rot, limits: SafetyLimits) -> 
     clamped_ang = angle > max_angle
     out_rot = Rotation.from_rotvec(delta * (max_angle / angle)).as_matrix() @ ref_rot if clamped_ang else rot
     return ClampResult(out_pos, out_rot, float(np.clip(gripper, 0.0, 1.0)), clamped_ws, clamped_lin, clamped_ang)
+
+
+def workspace_violations(pos, workspace_min, workspace_max, tolerance: float = 0.0) -> list[str]:
+    """One sentence per axis on which the TCP position ``pos`` is more than ``tolerance`` metres outside the box,
+    e.g. ``"TCP z=0.512 m is 0.112 m above the workspace box's max z=0.400 m"``; empty when inside."""
+    out = []
+    for axis, p, lo, hi in zip(AXES, np.asarray(pos, float).reshape(3), workspace_min, workspace_max, strict=True):
+        if p < lo - tolerance:
+            out.append(f"TCP {axis}={p:.3f} m is {lo - p:.3f} m below the workspace box's min {axis}={lo:.3f} m")
+        elif p > hi + tolerance:
+            out.append(f"TCP {axis}={p:.3f} m is {p - hi:.3f} m above the workspace box's max {axis}={hi:.3f} m")
+    return out
+
+
+def check_tcp_in_workspace(pos, limits: SafetyLimits, tolerance: float = CONNECT_TOLERANCE_M) -> None:
+    """Raise OutsideWorkspaceError naming every axis and distance when the measured TCP ``pos`` is outside the box
+    (by more than ``tolerance``). Called on connect, before anything can move."""
+    bad = workspace_violations(pos, limits.workspace_min, limits.workspace_max, tolerance)
+    if bad:
+        raise OutsideWorkspaceError(
+            "; ".join(bad) + ". Jog the arm inside the box (pendant or freedrive) before connecting; if the box is "
+            "wrong, fix robot.workspace_min/max or the robot cell file (docs/hardware.md, section 6)")
 
 
 class SafetyMonitor:
