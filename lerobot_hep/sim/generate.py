@@ -30,13 +30,14 @@ import sys
 import time
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from lerobot_hep.metaworld import constants as MW
-from lerobot_hep.pointcloud import OBS_POINT_CLOUD
+from lerobot_hep.pointcloud import OBS_POINT_CLOUD, camera_names
 from lerobot_hep.sim.registration import TASK_NAMES
 
 _ENV = None  # one env per worker process
@@ -123,38 +124,60 @@ def _episodes(env_kwargs: dict, seeds, workers: int, suite: str = "sim"):
         executor.shutdown(wait=True, cancel_futures=True)  # waits for at most the episodes already running
 
 
-def generate(task: str, episodes: int, root: str | Path, workers: int = 2, num_points: int = 1024,
-             seed: int = 0, image_size: tuple[int, int] = (120, 160), cameras: str | None = None,
-             video_cameras: str | None = None, depth_noise: bool = False, repo_id: str | None = None,
-             overwrite: bool = False, max_attempts: int | None = None, progress: bool = True,
-             spawn_region: tuple[float, float, float, float] | None = None,
-             object_yaw_range: tuple[float, float] | None = None, suite: str = "sim") -> Path:
+@dataclass(frozen=True)
+class GenerationOptions:
+    """Everything :func:`generate` needs besides the output root (one field per ``python -m ... generate`` flag)."""
+
+    task: str
+    episodes: int
+    workers: int = 2  # simulation processes (<= 1: inline)
+    num_points: int = 1024  # points per fused cloud
+    seed: int = 0  # first seed tried
+    image_size: tuple[int, int] = (120, 160)  # (H, W) of every camera
+    cameras: str | None = None  # comma-separated cameras fused into the cloud; None: the suite's
+    video_cameras: str | None = None  # comma-separated cameras stored as video; None: the suite's; "": none
+    depth_noise: bool = False  # D455-like depth noise and holes
+    repo_id: str | None = None  # dataset repo id; None: local/<suite prefix>_<task>
+    overwrite: bool = False  # replace an existing root
+    max_attempts: int | None = None  # seeds tried at most; None: 2 * episodes + 10
+    progress: bool = True  # tqdm bar
+    spawn_region: tuple[float, float, float, float] | None = None  # objects only in (x0, y0, x1, y1), UR5e suite
+    object_yaw_range: tuple[float, float] | None = None  # objects' yaw range in degrees, UR5e suite
+    suite: str = "sim"  # "sim" (UR5e) or "metaworld"
+
+    @property
+    def camera_list(self) -> list[str]:
+        return list(camera_names(SUITES[self.suite][2] if self.cameras is None else self.cameras))
+
+    @property
+    def video_camera_list(self) -> list[str]:
+        return list(camera_names(SUITES[self.suite][3] if self.video_cameras is None else self.video_cameras))
+
+
+def generate(task: str, episodes: int, root: str | Path, **options) -> Path:
     """Generate ``episodes`` successful demos into ``root``; returns the dataset root. See the module doc.
 
-    ``cameras`` / ``video_cameras`` (comma-separated) default to the suite's (``SUITES``). ``spawn_region`` /
-    ``object_yaw_range`` (degrees, UR5e suite only) restrict where objects are placed (``HEPSimEnv``), for
-    training on part of the task's range; they are recorded in ``meta/hep_generation.json``."""
-    if suite not in SUITES:
-        raise ValueError(f"unknown suite {suite!r}; available: {list(SUITES)}")
-    _, tasks, default_cams, default_vcams, _ = SUITES[suite]
-    if task not in tasks:
-        raise ValueError(f"unknown task {task!r} for suite {suite!r}; available: {list(tasks)}")
-    cameras = default_cams if cameras is None else cameras
-    video_cameras = default_vcams if video_cameras is None else video_cameras
-    if suite == "sim":
+    ``options`` are :class:`GenerationOptions` fields. ``cameras`` / ``video_cameras`` (comma-separated) default
+    to the suite's (``SUITES``). ``spawn_region`` / ``object_yaw_range`` (degrees, UR5e suite only) restrict where
+    objects are placed (``HEPSimEnv``), for training on part of the task's range; they are recorded in
+    ``meta/hep_generation.json``."""
+    opts = GenerationOptions(task, episodes, **options)
+    if opts.suite not in SUITES:
+        raise ValueError(f"unknown suite {opts.suite!r}; available: {list(SUITES)}")
+    if task not in SUITES[opts.suite][1]:
+        raise ValueError(f"unknown task {task!r} for suite {opts.suite!r}; available: {list(SUITES[opts.suite][1])}")
+    if opts.suite == "sim":
         from lerobot_hep.sim.tasks import make_task
 
-        make_task(task, spawn_region, object_yaw_range)  # a bad restriction fails here, not inside a worker
-    elif spawn_region is not None or object_yaw_range is not None:
-        raise ValueError(f"spawn_region / object_yaw_range are options of the 'sim' suite, not of {suite!r}")
+        make_task(task, opts.spawn_region, opts.object_yaw_range)  # a bad restriction fails here, not in a worker
+    elif opts.spawn_region is not None or opts.object_yaw_range is not None:
+        raise ValueError(f"spawn_region / object_yaw_range are options of the 'sim' suite, not of {opts.suite!r}")
     root = Path(root).expanduser().resolve()
     partial = root.with_name(root.name + ".partial")
     lock = root.with_name(root.name + ".lock")
     _acquire(lock)
     try:
-        return _generate(task, episodes, root, partial, workers, num_points, seed, image_size, cameras,
-                         video_cameras, depth_noise, repo_id, overwrite, max_attempts, progress, spawn_region,
-                         object_yaw_range, suite)
+        return _generate(opts, root, partial)
     finally:
         lock.unlink(missing_ok=True)
 
@@ -173,16 +196,15 @@ def _acquire(lock: Path) -> None:
     lock.write_text(str(os.getpid()))
 
 
-def _generate(task, episodes, root, partial, workers, num_points, seed, image_size, cameras, video_cameras,
-              depth_noise, repo_id, overwrite, max_attempts, progress, spawn_region, object_yaw_range,
-              suite="sim") -> Path:
+def _generate(opts: GenerationOptions, root: Path, partial: Path) -> Path:
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm import tqdm
 
     datasets.disable_progress_bars()  # one "Map" bar per saved episode would drown ours
+    task, episodes, suite = opts.task, opts.episodes, opts.suite
     if root.exists():
-        if not overwrite:
+        if not opts.overwrite:
             raise FileExistsError(f"{root} exists (pass --overwrite to replace it)")
         shutil.rmtree(root)
     if partial.exists():
@@ -190,26 +212,26 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
         shutil.rmtree(partial)
     partial.parent.mkdir(parents=True, exist_ok=True)
 
-    cams = [c.strip() for c in cameras.split(",") if c.strip()]
-    vcams = [c.strip() for c in video_cameras.split(",") if c.strip()]
-    env_kwargs = dict(task=task, num_points=num_points, observation_height=image_size[0],
-                      observation_width=image_size[1], cameras=cams, pixel_cameras=vcams,
-                      depth_noise=depth_noise, terminate_on_success=False)
+    cams, vcams = opts.camera_list, opts.video_camera_list
+    env_kwargs = dict(task=task, num_points=opts.num_points, observation_height=opts.image_size[0],
+                      observation_width=opts.image_size[1], cameras=cams, pixel_cameras=vcams,
+                      depth_noise=opts.depth_noise, terminate_on_success=False)
     if suite == "sim":
-        env_kwargs.update(spawn_region=spawn_region, object_yaw_range=object_yaw_range)
+        env_kwargs.update(spawn_region=opts.spawn_region, object_yaw_range=opts.object_yaw_range)
     cls = env_class(suite)
-    ds = LeRobotDataset.create(repo_id=repo_id or f"local/{SUITES[suite][4]}_{task}", fps=cls.metadata["render_fps"],
-                               features=dataset_features(num_points, image_size, vcams, cls.STATE_NAMES,
+    ds = LeRobotDataset.create(repo_id=opts.repo_id or f"local/{SUITES[suite][4]}_{task}",
+                               fps=cls.metadata["render_fps"],
+                               features=dataset_features(opts.num_points, opts.image_size, vcams, cls.STATE_NAMES,
                                                          cls.ACTION_NAMES),
                                root=partial, robot_type=cls.ROBOT_TYPE, use_videos=True)
-    max_attempts = max_attempts or 2 * episodes + 10
-    seeds = list(range(seed, seed + max_attempts))
+    max_attempts = opts.max_attempts or 2 * episodes + 10
+    seeds = list(range(opts.seed, opts.seed + max_attempts))
     kept: list[dict] = []
     attempts, t0 = 0, time.time()
-    bar = tqdm(total=episodes, desc=f"{task} demos", unit="ep", disable=not progress)
+    bar = tqdm(total=episodes, desc=f"{task} demos", unit="ep", disable=not opts.progress)
     description = None
     try:
-        for ep in _episodes(env_kwargs, seeds, workers, suite):
+        for ep in _episodes(env_kwargs, seeds, opts.workers, suite):
             attempts += 1
             if ep.success and len(ep) > 0:
                 if description is None:
@@ -242,10 +264,10 @@ def _generate(task, episodes, root, partial, workers, num_points, seed, image_si
         raise RuntimeError(f"only {len(kept)}/{episodes} expert successes in {attempts} attempts for {task}")
     ds.finalize()
     meta = {"suite": suite, "task": task, "description": description, "episodes": kept, "attempts": attempts,
-            "seed": seed, "num_points": num_points, "image_size": list(image_size), "cameras": cams,
-            "video_cameras": vcams, "depth_noise": depth_noise, "workers": workers,
-            "spawn_region": None if spawn_region is None else list(spawn_region),
-            "object_yaw_range": None if object_yaw_range is None else list(object_yaw_range),
+            "seed": opts.seed, "num_points": opts.num_points, "image_size": list(opts.image_size), "cameras": cams,
+            "video_cameras": vcams, "depth_noise": opts.depth_noise, "workers": opts.workers,
+            "spawn_region": None if opts.spawn_region is None else list(opts.spawn_region),
+            "object_yaw_range": None if opts.object_yaw_range is None else list(opts.object_yaw_range),
             "seconds": round(time.time() - t0, 1)}
     (partial / "meta" / "hep_generation.json").write_text(json.dumps(meta, indent=1))
     images = partial / "images"  # the writer's temporary frames (empty once videos are encoded)
@@ -293,9 +315,10 @@ def main(argv=None) -> None:
     if a.task not in SUITES[a.suite][1]:
         p.error(f"unknown task {a.task!r} for --suite {a.suite}; choose from {', '.join(SUITES[a.suite][1])}")
     try:
-        root = generate(a.task, a.episodes, a.root, a.workers, a.num_points, a.seed,
-                        (a.image_height, a.image_width), a.cameras, a.video_cameras, a.depth_noise, a.repo_id,
-                        a.overwrite, a.max_attempts, spawn_region=a.spawn_region,
+        root = generate(a.task, a.episodes, a.root, workers=a.workers, num_points=a.num_points, seed=a.seed,
+                        image_size=(a.image_height, a.image_width), cameras=a.cameras,
+                        video_cameras=a.video_cameras, depth_noise=a.depth_noise, repo_id=a.repo_id,
+                        overwrite=a.overwrite, max_attempts=a.max_attempts, spawn_region=a.spawn_region,
                         object_yaw_range=a.object_yaw_range, suite=a.suite)
     except KeyboardInterrupt:
         sys.exit(130)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_hep.pointcloud import camera_names
 from lerobot_hep.viz import rerun_log as rl
 
 SIM_WORKSPACE = ((0.3, -0.2, -0.02), (0.7, 0.2, 0.38))  # lerobot_hep.sim.constants (kept here: no sim import)
@@ -174,7 +175,7 @@ def log_policy_rollout(rec, policy, preprocessor, postprocessor, task: str, seed
     envs = make_env(env_cfg, n_envs=1)
     env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy.config)
     rl.log_setup(rec, policy.config.workspace_min, policy.config.workspace_max,
-                 cameras=[c.strip() for c in env_cfg.pixel_cameras.split(",") if c.strip()], blueprint=blueprint)
+                 cameras=list(camera_names(env_cfg.pixel_cameras)), blueprint=blueprint)
     try:
         info, recorder = record_eval(rec, envs, policy, preprocessor, postprocessor, env_pre, env_post,
                                      n_episodes=1, start_seed=seed, **heatmap_kwargs)
