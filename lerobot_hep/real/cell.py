@@ -18,8 +18,10 @@ i.e. the controller's base frame rotated by ``--robot.base_yaw_deg``), metres. `
 ``calibration_path`` (absolute or relative to the cell file's folder), ``description``, ``format`` and
 ``version`` are optional. ``--robot.cell_path=cell.json`` loads it when the robot config is validated.
 
-Check a file, and optionally a TCP position (typed in from the pendant, or read over RTDE; nothing moves)::
+Read the TCP while jogging to the box's corners, then check the file and optionally a TCP position (typed in from
+the pendant, or read over RTDE receive; nothing moves)::
 
+    python -m lerobot_hep.real.cell tcp --robot_ip 192.168.1.102 [--base_yaw_deg 0]
     python -m lerobot_hep.real.cell check cell.json [--tcp X Y Z | --robot_ip 192.168.1.102 [--base_yaw_deg 0]]
 
 Pure Python: importing this module loads no device SDK, no numpy and nothing from ``lerobot_hep.sim``.
@@ -200,8 +202,11 @@ def read_tcp_position(robot_ip: str, base_yaw_deg: float = 0.0) -> tuple[float, 
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description="check a robot-cell file (workspace box and speed limits)")
+    p = argparse.ArgumentParser(description="choose and check a robot-cell file (workspace box and speed limits)")
     sub = p.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("tcp", help="print the live TCP position in the HEP base frame (RTDE receive: nothing moves)")
+    t.add_argument("--robot_ip", required=True)
+    t.add_argument("--base_yaw_deg", type=float, default=0.0, help="as --robot.base_yaw_deg")
     c = sub.add_parser("check", help="validate a cell file and optionally whether a TCP position is inside its box")
     c.add_argument("cell", help="the robot-cell JSON file")
     src = c.add_mutually_exclusive_group()
@@ -210,6 +215,14 @@ def main(argv=None) -> int:
     src.add_argument("--robot_ip", help="read the live TCP over RTDE (receive only: nothing moves)")
     c.add_argument("--base_yaw_deg", type=float, default=0.0, help="as --robot.base_yaw_deg (with --robot_ip)")
     a = p.parse_args(argv)
+    if a.cmd == "tcp":
+        try:
+            x, y, z = read_tcp_position(a.robot_ip, a.base_yaw_deg)
+        except ImportError as e:
+            print(e, file=sys.stderr)
+            return 1
+        print(f"TCP x={x:.4f} y={y:.4f} z={z:.4f} m  ([{x:.3f}, {y:.3f}, {z:.3f}])")
+        return 0
     try:
         cell = load_cell(a.cell)
     except RobotCellError as e:
@@ -219,9 +232,13 @@ def main(argv=None) -> int:
                                                                          strict=True))
     print(f"{cell.path}: box {box} m; max {cell.max_linear_speed:g} m/s, {cell.max_angular_speed:g} rad/s"
           + (f"; calibration {cell.calibration_path}" if cell.calibration_path else ""))
-    tcp = tuple(a.tcp) if a.tcp else read_tcp_position(a.robot_ip, a.base_yaw_deg) if a.robot_ip else None
-    if tcp is None:
+    if not a.tcp and not a.robot_ip:
         return 0
+    try:
+        tcp = tuple(a.tcp) if a.tcp else read_tcp_position(a.robot_ip, a.base_yaw_deg)
+    except ImportError as e:
+        print(e, file=sys.stderr)
+        return 1
     from .safety import workspace_violations
 
     bad = workspace_violations(tcp, cell.workspace_min, cell.workspace_max)

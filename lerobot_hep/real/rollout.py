@@ -1,7 +1,7 @@
 """Deploy a HEP checkpoint on the ur5e with LeRobot's rollout engine and the robot's live point cloud.
 
     python -m lerobot_hep.real.rollout --strategy.type=base --policy.path=<ckpt>/pretrained_model \
-        --robot.type=ur5e --robot.robot_ip=... --robot.cameras=... \
+        --robot.type=ur5e --robot.robot_ip=... --robot.cameras=... --robot.cell_path=calib/cell.json \
         --robot.calibration_path=calib/extrinsics.json --robot.point_cloud_points=4096 \
         --task="pick up the block" --duration=60 --fps=10
 

@@ -76,7 +76,8 @@ def clamp_command(pos, rot, gripper, ref_pos, ref_rot, limits: SafetyLimits) -> 
     """Bound a TCP target ``(pos (3,), rot (3, 3), gripper)`` relative to the measured pose ``(ref_pos, ref_rot)``.
 
     Raises InvalidCommandError for non-finite input. The rotation is projected to SO(3) first; the angular step is
-    limited along the geodesic (slerp), the linear step along the straight line.
+    limited along the geodesic (slerp), the linear step along the straight line. The position returned is always
+    inside the box.
     """
     pos = np.asarray(pos, dtype=np.float64).reshape(3)
     rot = np.asarray(rot, dtype=np.float64).reshape(3, 3)
@@ -86,14 +87,17 @@ def clamp_command(pos, rot, gripper, ref_pos, ref_rot, limits: SafetyLimits) -> 
     ref_rot = np.asarray(ref_rot, dtype=np.float64).reshape(3, 3)
     boxed = np.clip(pos, limits.workspace_min, limits.workspace_max)
     clamped_ws = bool(np.any(boxed != pos))
-    step = boxed - ref_pos
+    # The step starts from the measured pose; one measured just outside the box (servo tracking error at a face, at
+    # most CONNECT_TOLERANCE_M at connect) starts from its projection into the box, and that distance is taken from
+    # the step, so the target is inside the box and within the step limit of the measured pose (the box wins only
+    # if the arm is measured further outside than one step).
+    start = np.clip(ref_pos, limits.workspace_min, limits.workspace_max)
     max_step = limits.max_linear_speed * limits.control_period_s
+    budget = max(max_step - float(np.linalg.norm(start - ref_pos)), 0.0)
+    step = boxed - start
     dist = float(np.linalg.norm(step))
-    clamped_lin = dist > max_step
-    out_pos = ref_pos + step * (max_step / dist) if clamped_lin else boxed
-    # A measured pose inside the box keeps the shortened step inside (the box is convex); one measured just outside
-    # (at most CONNECT_TOLERANCE_M at connect, tracking error later) must not yield a target outside: the box wins.
-    out_pos = np.clip(out_pos, limits.workspace_min, limits.workspace_max)
+    clamped_lin = dist > budget
+    out_pos = start + step * (budget / dist) if clamped_lin else boxed
     rot = project_to_so3(rot)
     delta = Rotation.from_matrix(rot @ ref_rot.T).as_rotvec()
     angle = float(np.linalg.norm(delta))

@@ -6,8 +6,9 @@
 For every frame, each camera ``observation.images.<name>`` + ``observation.images.<name>_depth`` (decoded to metres)
 is back-projected with the calibration's intrinsics and ``cam_to_base`` (matched by camera name) and all cameras are
 fused by ``lerobot_hep.pointcloud.fuse_point_cloud`` (the code path the simulator uses), cropped to the workspace
-box and resampled to ``num_points``. The output has ``observation.point_cloud`` (N, 6), ``observation.state``,
-``action`` (and the RGB videos with ``--keep_images``), episode by episode, tasks preserved; train it with
+box (``--workspace_min/max``, default the HEP policy's default grid) and resampled to ``num_points``. The output has
+``observation.point_cloud`` (N, 6), ``observation.state``, ``action`` (and the RGB videos with ``--keep_images``),
+episode by episode, tasks preserved; train it with
 ``lerobot-train --policy.type=hep --dataset.repo_id=<dst_repo_id> --dataset.root=<dst>``.
 """
 
@@ -22,9 +23,10 @@ import torch
 from lerobot.utils.constants import OBS_IMAGES
 
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD
-from lerobot_hep.sim.constants import WORKSPACE_MAX, WORKSPACE_MIN
 
 from .calibration import Calibration, load_calibration
+from .config_ur5e import POLICY_WORKSPACE_MAX as WORKSPACE_MAX
+from .config_ur5e import POLICY_WORKSPACE_MIN as WORKSPACE_MIN
 
 logger = logging.getLogger(__name__)
 IMG = f"{OBS_IMAGES}."

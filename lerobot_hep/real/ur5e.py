@@ -23,7 +23,7 @@ from .backends import make_backends
 from .config_ur5e import UR5eConfig
 from .errors import InvalidCommandError, SafetyFault
 from .pose import POSE10_KEYS, dict_to_pose10, from_pose10, pose10_to_dict, to_pose10
-from .safety import SafetyLimits, SafetyMonitor, clamp_command
+from .safety import SafetyLimits, SafetyMonitor, check_tcp_in_workspace, clamp_command
 
 logger = logging.getLogger(__name__)
 
@@ -84,6 +84,9 @@ class UR5e(Robot):
         pass
 
     def connect(self, calibrate: bool = True) -> None:
+        """Connect cameras, arm and gripper. Refuses (OutsideWorkspaceError, naming axis and distance) while the
+        measured TCP is outside the workspace box, before the gripper is activated; the measured pose becomes the
+        last target, so the first command ramps from where the arm is (``send_action``), never from a stale one."""
         if self._connected:
             raise DeviceAlreadyConnectedError(f"{self} already connected")
         self._connected = True  # so disconnect() releases whatever got connected if a step below fails
@@ -95,10 +98,11 @@ class UR5e(Robot):
             for cam in self.cameras.values():
                 cam.connect()
             self.arm.connect()
-            self.gripper.connect()
             self.safety.reset()
             self.safety.check_arm()
             pos, rot = self.arm.tcp_pose()
+            check_tcp_in_workspace(pos, self.limits)
+            self.gripper.connect()  # after the check: activating a Robotiq opens and closes it
             self._last_target = to_pose10(pos, rot, self.gripper.position())
             self._steps = 0
             link.register(self)
@@ -176,6 +180,9 @@ class UR5e(Robot):
 
     def send_action(self, action: dict) -> dict:
         """Clamp ``action`` (pose10 dict) through the safety layer and stream it; returns what was sent.
+
+        The clamp is relative to the TCP pose measured now (also for the first command after connect), so a far
+        target is approached in steps of at most ``max_linear_speed / fps`` m and ``max_angular_speed / fps`` rad.
 
         Raises a SafetyFault subclass (after stopping the arm) on a latched fault, connection loss, protective or
         emergency stop, or an invalid action.
