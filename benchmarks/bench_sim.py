@@ -24,9 +24,9 @@ from lerobot_hep.sim.registration import TASK_NAMES  # noqa: E402
 
 
 def expert_success(task_name: str, seeds: int) -> tuple[float, float, list[int]]:
+    from lerobot_hep.policy.geometry import from_pose10
     from lerobot_hep.sim.scene import UR5eScene
     from lerobot_hep.sim.tasks import make_task
-    from lerobot_hep.sim.transforms import from_pose10
 
     task = make_task(task_name)
     scene = UR5eScene(task)

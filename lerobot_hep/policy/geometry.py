@@ -15,12 +15,16 @@ Layouts (all absolute, in the robot-base frame, metres):
 ``xyz_gripper`` ``[x, y, z, gripper]`` for fixed-orientation robots. Field type ``[irrep1, trivial, trivial]``.
 
 ``gripper`` is a normalized closing command in ``[0, 1]``: 0 fully open, 1 fully closed (Robotiq convention).
+
+The torch functions serve the policy; :func:`to_pose10`, :func:`from_pose10` and :func:`project_to_so3` are their
+NumPy counterparts for single poses in the simulator and on the robot (the one place pose10 is converted).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -71,6 +75,7 @@ class PoseLayout:
 
 
 POSE10 = PoseLayout("pose10", 10, ("vector", "scalar", "vector", "vector", "vector", "scalar"))
+POSE10_NAMES = ("x", "y", "z", "r00", "r10", "r01", "r11", "r02", "r12", "gripper")  # dataset feature names
 XYZ_GRIPPER = PoseLayout("xyz_gripper", 4, ("vector", "scalar", "scalar"))
 POSE_LAYOUTS = {layout.name: layout for layout in (POSE10, XYZ_GRIPPER)}
 
@@ -114,3 +119,30 @@ def rot6d_to_matrix(rot6d: Tensor) -> Tensor:
     rows = u @ vh
     row2 = torch.cross(rows[..., 0, :], rows[..., 1, :], dim=-1)
     return torch.cat([rows, row2.unsqueeze(-2)], dim=-2)
+
+
+# --- NumPy, one pose at a time (simulator, robot, teleoperator) ------------------------------------------------------
+
+
+def to_pose10(pos, rot, gripper: float, dtype=np.float64) -> np.ndarray:
+    """``pos`` (3,), ``rot`` (3, 3), ``gripper`` in [0, 1] -> ``(10,)`` pose10 vector of ``dtype``."""
+    rot = np.asarray(rot, dtype=np.float64)
+    return np.concatenate([np.asarray(pos, dtype=np.float64).reshape(3), rot[:2, :].T.reshape(6),
+                           [float(gripper)]]).astype(dtype)
+
+
+def from_pose10(vec) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(10,)`` pose10 -> ``(pos (3,), rot (3, 3), gripper)``, float64. The rotation is the nearest one to the
+    stored rows, orthonormalized symmetrically as :func:`rot6d_to_matrix` does; unnormalized rows are fine."""
+    v = np.asarray(vec, dtype=np.float64).reshape(10)
+    u, _, vt = np.linalg.svd(v[3:9].reshape(3, 2).T, full_matrices=False)  # rows 0 and 1 of R, (2, 3)
+    rows = u @ vt
+    return v[:3].copy(), np.vstack([rows, np.cross(rows[0], rows[1])]), float(v[9])
+
+
+def project_to_so3(mat) -> np.ndarray:
+    """Nearest rotation matrix (det +1) to a ``(3, 3)`` array: SVD, and for a reflection the axis of the smallest
+    singular value flipped."""
+    u, _, vt = np.linalg.svd(np.asarray(mat, dtype=np.float64))
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt

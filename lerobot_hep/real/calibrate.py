@@ -84,8 +84,10 @@ def sim_samples(num_poses: int = 15, noise: float = 0.0, seed: int = 0, marker_o
     """
     from scipy.spatial.transform import Rotation
 
+    from lerobot_hep.policy.geometry import to_pose10
+
     from .config_ur5e import UR5eConfig
-    from .pose import pose10_to_dict, to_pose10
+    from .pose import pose10_to_dict
     from .ur5e import UR5e
 
     rng = np.random.default_rng(seed)

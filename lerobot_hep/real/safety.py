@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from lerobot_hep.policy.geometry import project_to_so3
+
 from .devices import ArmBackend, CameraFrame
 from .errors import (
     ConnectionLostError,
@@ -33,7 +35,6 @@ from .errors import (
     SafetyFault,
     StaleFrameError,
 )
-from .pose import project_to_so3
 
 logger = logging.getLogger(__name__)
 AXES = ("x", "y", "z")

@@ -17,11 +17,13 @@ from lerobot.teleoperators.teleoperator import Teleoperator
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 from scipy.spatial.transform import Rotation
 
+from lerobot_hep.policy.geometry import from_pose10, to_pose10
+
 from . import link
 from .config_spacemouse import SpaceMouseConfig
 from .devices import SpaceMouseBackend
 from .errors import InvalidTeleopInputError, TeleopDisconnectedError
-from .pose import POSE10_KEYS, from_pose10, pose10_to_dict, to_pose10
+from .pose import POSE10_KEYS, pose10_to_dict
 
 logger = logging.getLogger(__name__)
 

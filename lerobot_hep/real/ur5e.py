@@ -18,11 +18,13 @@ import numpy as np
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
+from lerobot_hep.policy.geometry import from_pose10, to_pose10
+
 from . import link
 from .backends import make_backends
 from .config_ur5e import UR5eConfig
 from .errors import InvalidCommandError, SafetyFault
-from .pose import POSE10_KEYS, dict_to_pose10, from_pose10, pose10_to_dict, to_pose10
+from .pose import POSE10_KEYS, dict_to_pose10, pose10_to_dict
 from .safety import SafetyLimits, SafetyMonitor, check_tcp_in_workspace, clamp_command
 
 logger = logging.getLogger(__name__)

@@ -17,10 +17,10 @@ import torch
 from gymnasium import spaces
 
 from lerobot_hep.pointcloud import camera_names
+from lerobot_hep.policy.geometry import POSE10_NAMES, from_pose10, to_pose10
 from lerobot_hep.sim import constants as C
 from lerobot_hep.sim.scene import UR5eScene
 from lerobot_hep.sim.tasks import make_task
-from lerobot_hep.sim.transforms import POSE10_NAMES, from_pose10, pose10
 
 
 def action_space() -> spaces.Box:
@@ -136,7 +136,7 @@ class HEPSimEnv(gym.Env):
     def state_vector(self) -> np.ndarray:
         """Current TCP pose + measured gripper, pose10 (10,) float32."""
         pos, rot = self.scene.ee_pose()
-        v = pose10(pos, rot, self.scene.gripper_position())
+        v = to_pose10(pos, rot, self.scene.gripper_position(), np.float32)
         v[3:9] = np.clip(v[3:9], -1.0, 1.0)
         return v
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_hep.sim.transforms import pose10, tool_down
+from lerobot_hep.policy.geometry import to_pose10
+from lerobot_hep.sim.transforms import tool_down
 
 
 @dataclass
@@ -67,7 +68,7 @@ class WaypointExpert:
         self.t = 0
 
     def _add(self, pos, yaw, grip) -> None:
-        self.actions.append(pose10(pos, tool_down(yaw), grip))
+        self.actions.append(to_pose10(pos, tool_down(yaw), grip, np.float32))
 
     def __len__(self) -> int:
         return len(self.actions)

@@ -62,7 +62,7 @@ def env_class(suite: str):
 def dataset_features(num_points: int, image_size: tuple[int, int], video_cameras, state_names=None,
                      action_names=None) -> dict:
     """LeRobotDataset feature spec of the demos (state / action names default to the UR5e suite's pose10)."""
-    from lerobot_hep.sim.transforms import POSE10_NAMES
+    from lerobot_hep.policy.geometry import POSE10_NAMES
 
     state_names = list(state_names or POSE10_NAMES)
     action_names = list(action_names or state_names)

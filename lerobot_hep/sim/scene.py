@@ -12,10 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_hep.policy.geometry import project_to_so3
 from lerobot_hep.sim import constants as C
 from lerobot_hep.sim._mujoco import close_at_exit, mujoco, register_exit_hook
 from lerobot_hep.sim.ik import DLSIK
-from lerobot_hep.sim.transforms import project_to_so3, tool_down
+from lerobot_hep.sim.transforms import tool_down
 
 ASSET_DIR = Path(__file__).parent / "assets"
 SCENE_XML = ASSET_DIR / "ur5e_scene.xml"

@@ -1,4 +1,5 @@
-"""Small numpy rotation helpers shared by the scene, the IK and the scripted experts (no mujoco import).
+"""Small numpy rotation helpers shared by the scene, the IK and the scripted experts (no mujoco import); pose10
+conversions live in ``lerobot_hep.policy.geometry``.
 
 Frames: robot base, z up. The "tool down" orientation with yaw ``psi`` is ``Rz(psi) @ diag(1, -1, -1)``: the TCP
 z axis points down, its x axis points along ``(cos psi, sin psi, 0)`` and the fingers close along its y axis.
@@ -27,16 +28,6 @@ def wrap_angle(angle: float, period: float = 2 * np.pi) -> float:
     return float((angle + period / 2) % period - period / 2)
 
 
-def project_to_so3(mat: np.ndarray) -> np.ndarray:
-    """Nearest rotation matrix (SVD) to a ``(3, 3)`` array; used to sanitize policy rotation outputs."""
-    u, _, vt = np.linalg.svd(np.asarray(mat, dtype=np.float64))
-    r = u @ vt
-    if np.linalg.det(r) < 0:  # reflection: flip the weakest axis
-        u[:, -1] *= -1
-        r = u @ vt
-    return r
-
-
 def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Rotation vector ``(3,)`` (world frame) taking ``current`` to ``target``: ``log(target @ current.T)``."""
     r = target @ current.T
@@ -55,22 +46,3 @@ def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
 def yaw_of(rot: np.ndarray) -> float:
     """Yaw (radians) of the TCP x axis projected on the table plane."""
     return float(np.arctan2(rot[1, 0], rot[0, 0]))
-
-
-def pose10(pos: np.ndarray, rot: np.ndarray, gripper: float) -> np.ndarray:
-    """``[x, y, z, R00, R10, R01, R11, R02, R12, gripper]`` float32 (see ``lerobot_hep.policy.geometry``)."""
-    rot = np.asarray(rot)
-    return np.concatenate([np.asarray(pos, dtype=np.float64), rot[:2, :].T.reshape(6), [gripper]]).astype(np.float32)
-
-
-def from_pose10(vec: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Inverse of :func:`pose10`: ``(pos (3,), rot (3, 3) orthonormalized, gripper)``. Tolerates unnormalized rows."""
-    vec = np.asarray(vec, dtype=np.float64)
-    rows = vec[3:9].reshape(3, 2).T  # (2, 3): rows 0 and 1 of R
-    u, _, vt = np.linalg.svd(rows, full_matrices=False)
-    rows = u @ vt  # symmetric orthonormalization, like geometry.rot6d_to_matrix
-    rot = np.vstack([rows, np.cross(rows[0], rows[1])])
-    return vec[:3].copy(), rot, float(vec[9])
-
-
-POSE10_NAMES = ("x", "y", "z", "r00", "r10", "r01", "r11", "r02", "r12", "gripper")

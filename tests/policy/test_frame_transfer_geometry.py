@@ -75,3 +75,26 @@ def test_xyz_gripper_layout_and_point_rotation():
     pts = torch.tensor([[[1.0, 0.0, 0.3, 0.1, 0.2, 0.3]]])
     out = rotate_points_z(pts, math.pi / 2, center=torch.tensor([0.5, 0.0, 0.0]))
     assert torch.allclose(out, torch.tensor([[[0.5, 0.5, 0.3, 0.1, 0.2, 0.3]]]), atol=1e-7)
+
+
+def test_numpy_pose10_helpers_match_the_torch_ones():
+    import numpy as np
+
+    from lerobot_hep.policy.geometry import POSE10_NAMES, from_pose10, project_to_so3, to_pose10
+
+    g = np.random.default_rng(0)
+    rot = project_to_so3(g.normal(size=(3, 3)))
+    assert np.isclose(np.linalg.det(rot), 1.0) and np.allclose(rot @ rot.T, np.eye(3))
+    vec = to_pose10([0.1, 0.2, 0.3], rot, 0.4)
+    assert vec.shape == (len(POSE10_NAMES),) and vec.dtype == np.float64
+    assert to_pose10([0.1, 0.2, 0.3], rot, 0.4, np.float32).dtype == np.float32
+    assert np.allclose(vec[3:9], matrix_to_rot6d(torch.from_numpy(rot)).numpy())
+    pos, back, grip = from_pose10(vec)
+    assert np.allclose(pos, [0.1, 0.2, 0.3]) and np.allclose(back, rot) and grip == 0.4
+    # off the manifold, the same symmetric orthonormalization as rot6d_to_matrix
+    noisy = vec.copy()
+    noisy[3:9] += 0.1 * g.normal(size=6)
+    assert np.allclose(from_pose10(noisy)[1], rot6d_to_matrix(torch.from_numpy(noisy[3:9])).numpy(), atol=1e-10)
+    # a reflection is turned into the nearest proper rotation
+    reflected = project_to_so3(rot @ np.diag([1.0, 1.0, -1.0]))
+    assert np.isclose(np.linalg.det(reflected), 1.0)

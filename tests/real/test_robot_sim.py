@@ -3,13 +3,14 @@
 import numpy as np
 import pytest
 
+from lerobot_hep.policy.geometry import from_pose10, to_pose10
 from lerobot_hep.real.errors import (
     ConnectionLostError,
     InvalidCommandError,
     ProtectiveStopError,
     StaleFrameError,
 )
-from lerobot_hep.real.pose import POSE10_KEYS, dict_to_pose10, from_pose10, pose10_to_dict, to_pose10
+from lerobot_hep.real.pose import POSE10_KEYS, dict_to_pose10, pose10_to_dict
 
 
 def pose_of(obs):

@@ -5,10 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lerobot_hep.policy.geometry import from_pose10, to_pose10
 from lerobot_hep.real.config_spacemouse import SpaceMouseConfig
 from lerobot_hep.real.devices import ConnectionFlag, SpaceMouseBackend, SpaceMouseState
 from lerobot_hep.real.errors import InvalidTeleopInputError, TeleopDisconnectedError
-from lerobot_hep.real.pose import dict_to_pose10, from_pose10, to_pose10
+from lerobot_hep.real.pose import dict_to_pose10
 from lerobot_hep.real.spacemouse import SpaceMouse, apply_deadzone
 
 DOWN = np.diag([1.0, -1.0, -1.0])

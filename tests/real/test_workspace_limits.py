@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from lerobot_hep.policy.geometry import to_pose10
 from lerobot_hep.real.cell import load_cell
 from lerobot_hep.real.cell import main as cell_main
 from lerobot_hep.real.config_ur5e import UR5eConfig
 from lerobot_hep.real.errors import OutsideWorkspaceError, RobotCellError
-from lerobot_hep.real.pose import pose10_to_dict, to_pose10
+from lerobot_hep.real.pose import pose10_to_dict
 
 LIMITS = ("workspace_min", "workspace_max", "max_linear_speed", "max_angular_speed")
 CELL = {"format": "lerobot_hep.robot_cell", "version": 1, "description": "test cell",

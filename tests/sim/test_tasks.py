@@ -5,10 +5,10 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from lerobot_hep.policy.geometry import from_pose10  # noqa: E402
 from lerobot_hep.sim.registration import TASK_NAMES  # noqa: E402
 from lerobot_hep.sim.scene import UR5eScene  # noqa: E402
 from lerobot_hep.sim.tasks import TASKS, make_task  # noqa: E402
-from lerobot_hep.sim.transforms import from_pose10  # noqa: E402
 
 
 def run_expert(scene, task, seed):
