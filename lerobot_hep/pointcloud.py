@@ -18,6 +18,8 @@ from torch import Tensor
 
 __all__ = [
     "OBS_POINT_CLOUD",
+    "UR5E_WORKSPACE_MAX",
+    "UR5E_WORKSPACE_MIN",
     "camera_names",
     "RGBDFrame",
     "add_depth_noise",
@@ -33,6 +35,10 @@ __all__ = [
 ]
 
 OBS_POINT_CLOUD = "observation.point_cloud"  # the LeRobot feature / batch key of a cloud (next to OBS_STATE)
+# The UR5e tabletop workspace (robot-base frame, metres; table top at z = 0): HEPConfig's default voxel grid, the
+# simulated suite's crop box and the real robot's default crop box. x and y extents are equal (rotations about z).
+UR5E_WORKSPACE_MIN = (0.3, -0.2, -0.02)
+UR5E_WORKSPACE_MAX = (0.7, 0.2, 0.38)
 
 
 def _t(x, dtype=torch.float32) -> Tensor:

@@ -58,3 +58,16 @@ def test_presets_ship_inside_the_package(tmp_path):
         assert preset_path(f"{name}.json") == preset_path(name)
     with pytest.raises(FileNotFoundError, match="hep_cpu"):
         preset_path("hep_gpu")
+
+
+def test_preset_workspace_boxes_are_their_suites():
+    """The presets' boxes are the suites' (JSON cannot import the constants, so this keeps them one value)."""
+    from lerobot_hep.metaworld import constants as metaworld
+    from lerobot_hep.pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN
+    from lerobot_hep.policy.configuration_hep import HEPConfig
+
+    for preset, expected in (("hep_cpu", (UR5E_WORKSPACE_MIN, UR5E_WORKSPACE_MAX)),
+                             ("hep_metaworld_cpu", (metaworld.WORKSPACE_MIN, metaworld.WORKSPACE_MAX))):
+        fields = json.loads(preset_path(preset).read_text())["policy"]
+        box = tuple(tuple(fields.get(k, getattr(HEPConfig, k))) for k in ("workspace_min", "workspace_max"))
+        assert box == expected, preset

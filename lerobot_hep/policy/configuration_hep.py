@@ -20,7 +20,7 @@ from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from ..pointcloud import check_point_cloud_feature, check_workspace_box
+from ..pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN, check_point_cloud_feature, check_workspace_box
 from .geometry import POSE_LAYOUTS, PoseLayout
 from .keyframes import KeyframeRule
 
@@ -72,8 +72,8 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
 
     # --- Point cloud and workspace (robot-base frame, metres) ------------------------------------------------------
     num_points: int = 4096  # points sampled from the cropped cloud per observation
-    workspace_min: tuple[float, float, float] = (0.3, -0.2, -0.02)  # lower corner of the high-level grid
-    workspace_max: tuple[float, float, float] = (0.7, 0.2, 0.38)  # upper corner; x and y extents must be equal
+    workspace_min: tuple[float, float, float] = UR5E_WORKSPACE_MIN  # lower corner of the high-level grid
+    workspace_max: tuple[float, float, float] = UR5E_WORKSPACE_MAX  # upper corner; x and y extents must be equal
 
     # --- High level: stacked voxels -> equivariant 3-D U-Net -> keypose heatmap --------------------------------------
     grid_size: int = 64  # voxels per axis of the workspace grid

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor
 
 
@@ -147,14 +148,14 @@ class KeyframeTable:
         files = sorted((root / "data").glob("*/*.parquet"))
         if not files:
             raise FileNotFoundError(f"no LeRobot data files under {root / 'data'}")
-        columns = ["index", "episode_index", "observation.state", "action"]
+        columns = ["index", "episode_index", OBS_STATE, ACTION]
         table = pq.read_table([str(f) for f in files], columns=columns)
         index = torch.as_tensor(table.column("index").to_numpy())
         order = torch.argsort(index)
         if not torch.equal(index[order], torch.arange(len(order))):
             raise ValueError(f"{root}: frame indices are not contiguous from 0")
         column = lambda name: torch.as_tensor(np.stack(table.column(name).to_numpy(zero_copy_only=False)))[order]  # noqa: E731
-        return cls(column("observation.state"), column("action"), column("episode_index"), rule, root / "hep_keyframes")
+        return cls(column(OBS_STATE), column(ACTION), column("episode_index"), rule, root / "hep_keyframes")
 
     def _frames(self, index: Tensor, offsets: Tensor) -> Tensor:
         """``(B, L)`` frame indices ``index + offsets``, clamped to each frame's episode (edge padding)."""

@@ -10,12 +10,10 @@ from lerobot.cameras.configs import CameraConfig
 from lerobot.cameras.realsense.configuration_realsense import RealSenseCameraConfig  # noqa: F401  (registers type)
 from lerobot.robots.config import RobotConfig
 
+from lerobot_hep.pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN
+
 BACKENDS = ("rtde", "sim")
 SIM_FAULTS = ("", "connection_lost", "protective_stop", "emergency_stop", "stale_camera")
-# The HEP policy's default workspace grid (HEPConfig.workspace_min/max, the simulator's WORKSPACE_MIN/MAX): the
-# default crop box of point clouds, live (point_cloud_min/max) and converted (to_point_cloud).
-POLICY_WORKSPACE_MIN = (0.3, -0.2, -0.02)
-POLICY_WORKSPACE_MAX = (0.7, 0.2, 0.38)
 LIMIT_EXAMPLES = {"workspace_min": "'[0.25,-0.3,0.03]'", "workspace_max": "'[0.7,0.3,0.4]'",
                   "max_linear_speed": "0.2", "max_angular_speed": "0.8"}
 
@@ -94,8 +92,8 @@ class UR5eConfig(RobotConfig):
     max_depth_m: float = 3.0  # deeper pixels are invalid (0) in the depth observation
     calibration_path: str | None = None  # camera extrinsics JSON (lerobot_hep.real.calibration); or the cell's
     point_cloud_points: int = 0  # > 0: get_observation also returns "point_cloud" (N, 6) (deployment)
-    point_cloud_min: tuple[float, float, float] = POLICY_WORKSPACE_MIN  # crop box of the live cloud, lower corner
-    point_cloud_max: tuple[float, float, float] = POLICY_WORKSPACE_MAX  # upper corner (keep = the policy's box)
+    point_cloud_min: tuple[float, float, float] = UR5E_WORKSPACE_MIN  # crop box of the live cloud, lower corner
+    point_cloud_max: tuple[float, float, float] = UR5E_WORKSPACE_MAX  # upper corner (keep = the policy's box)
     # simulation backend
     sim_task: str = "pick_lift"
     sim_seed: int = 0

@@ -22,11 +22,9 @@ import numpy as np
 import torch
 from lerobot.utils.constants import OBS_IMAGES
 
-from lerobot_hep.pointcloud import OBS_POINT_CLOUD
+from lerobot_hep.pointcloud import OBS_POINT_CLOUD, UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN
 
 from .calibration import Calibration, load_calibration
-from .config_ur5e import POLICY_WORKSPACE_MAX as WORKSPACE_MAX
-from .config_ur5e import POLICY_WORKSPACE_MIN as WORKSPACE_MIN
 
 logger = logging.getLogger(__name__)
 IMG = f"{OBS_IMAGES}."
@@ -60,8 +58,8 @@ def frame_point_cloud(item: dict, cameras: list[str], calib: Calibration, num_po
 
 
 def convert(src: str | Path, dst: str | Path, calibration: str | Path | Calibration, num_points: int = 1024,
-            src_repo_id: str = "local/ur5e_raw", dst_repo_id: str = "local/ur5e_hep", bounds_min=WORKSPACE_MIN,
-            bounds_max=WORKSPACE_MAX, keep_images: bool = False, seed: int = 0, min_depth: float = 0.1,
+            src_repo_id: str = "local/ur5e_raw", dst_repo_id: str = "local/ur5e_hep", bounds_min=UR5E_WORKSPACE_MIN,
+            bounds_max=UR5E_WORKSPACE_MAX, keep_images: bool = False, seed: int = 0, min_depth: float = 0.1,
             max_depth: float = 3.0):
     """Write the converted dataset to ``dst`` and return it (a finalized LeRobotDataset)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -124,8 +122,8 @@ def main(argv=None):
     p.add_argument("--src_repo_id", default="local/ur5e_raw")
     p.add_argument("--dst_repo_id", default="local/ur5e_hep")
     p.add_argument("--num_points", type=int, default=1024)
-    p.add_argument("--workspace_min", type=float, nargs=3, default=WORKSPACE_MIN)
-    p.add_argument("--workspace_max", type=float, nargs=3, default=WORKSPACE_MAX)
+    p.add_argument("--workspace_min", type=float, nargs=3, default=UR5E_WORKSPACE_MIN)
+    p.add_argument("--workspace_max", type=float, nargs=3, default=UR5E_WORKSPACE_MAX)
     p.add_argument("--min_depth", type=float, default=0.1)
     p.add_argument("--max_depth", type=float, default=3.0)
     p.add_argument("--keep_images", action="store_true", help="also copy the RGB videos")

@@ -15,6 +15,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD, camera_names
+from lerobot_hep.sim.constants import DEFAULT_IMAGE_SIZE
 from lerobot_hep.sim.registration import TASK_NAMES, gym_id
 
 
@@ -33,8 +34,8 @@ class PointCloudEnvConfig(EnvConfig):
 
     episode_length: int | None = None  # steps before truncation; None: the env's own limit
     num_points: int = 1024  # points per cloud after farthest-point sampling
-    observation_height: int = 120  # camera image height (pixels)
-    observation_width: int = 160  # camera image width (pixels)
+    observation_height: int = DEFAULT_IMAGE_SIZE[0]  # camera image height (pixels)
+    observation_width: int = DEFAULT_IMAGE_SIZE[1]  # camera image width (pixels)
     cameras: str = ""  # comma-separated cameras fused into the point cloud
     pixel_cameras: str = ""  # comma-separated cameras returned as images (empty string: none)
     depth_noise: bool = False  # add depth-camera noise to the renders

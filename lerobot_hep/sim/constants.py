@@ -1,4 +1,4 @@
-"""Constants of the MuJoCo UR5e tabletop suite (robot-base frame, metres, z up). Pure Python: no mujoco import.
+"""Constants of the MuJoCo UR5e tabletop suite (robot-base frame, metres, z up). No mujoco import.
 
 The robot base is at the origin, the table top at ``z = 0``. ``WORKSPACE_MIN/MAX`` is the box the policy sees
 (point clouds are cropped to it, the voxel grid spans it); objects spawn inside ``SPAWN_MIN/MAX`` (xy only).
@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import math
 
+from lerobot_hep.pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN
+
 CONTROL_HZ = 10  # the paper's real recording rate
 CONTROL_DT = 1.0 / CONTROL_HZ
 PHYSICS_DT = 0.002
 SUBSTEPS = round(CONTROL_DT / PHYSICS_DT)
 
-WORKSPACE_MIN = (0.3, -0.2, -0.02)
-WORKSPACE_MAX = (0.7, 0.2, 0.38)
+WORKSPACE_MIN, WORKSPACE_MAX = UR5E_WORKSPACE_MIN, UR5E_WORKSPACE_MAX
 SPAWN_MIN = (0.38, -0.12)
 SPAWN_MAX = (0.62, 0.12)
 

@@ -59,8 +59,9 @@ class HEPSimEnv(gym.Env):
 
         return TASKS[task].description
 
-    def __init__(self, task: str = "pick_lift", num_points: int = 1024, observation_height: int = 120,
-                 observation_width: int = 160, cameras=C.CAMERAS, pixel_cameras=("front",),
+    def __init__(self, task: str = "pick_lift", num_points: int = 1024,
+                 observation_height: int = C.DEFAULT_IMAGE_SIZE[0], observation_width: int = C.DEFAULT_IMAGE_SIZE[1],
+                 cameras=C.CAMERAS, pixel_cameras=("front",),
                  episode_length: int | None = None, depth_noise: bool = False, sampling: str = "fps",
                  terminate_on_success: bool = True, render_mode: str | None = "rgb_array",
                  visualization_height: int = 240, visualization_width: int = 320,

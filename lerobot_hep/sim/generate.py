@@ -38,6 +38,7 @@ from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from lerobot_hep.metaworld import constants as MW
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD, camera_names
+from lerobot_hep.sim.constants import DEFAULT_IMAGE_SIZE
 from lerobot_hep.sim.registration import TASK_NAMES
 
 _ENV = None  # one env per worker process
@@ -133,7 +134,7 @@ class GenerationOptions:
     workers: int = 2  # simulation processes (<= 1: inline)
     num_points: int = 1024  # points per fused cloud
     seed: int = 0  # first seed tried
-    image_size: tuple[int, int] = (120, 160)  # (H, W) of every camera
+    image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE  # (H, W) of every camera
     cameras: str | None = None  # comma-separated cameras fused into the cloud; None: the suite's
     video_cameras: str | None = None  # comma-separated cameras stored as video; None: the suite's; "": none
     depth_noise: bool = False  # D455-like depth noise and holes
@@ -297,8 +298,8 @@ def main(argv=None) -> None:
     p.add_argument("--workers", type=int, default=2, help="simulation processes (<=1: inline)")
     p.add_argument("--num-points", type=int, default=1024)
     p.add_argument("--seed", type=int, default=0, help="first seed tried")
-    p.add_argument("--image-height", type=int, default=120)
-    p.add_argument("--image-width", type=int, default=160)
+    p.add_argument("--image-height", type=int, default=DEFAULT_IMAGE_SIZE[0])
+    p.add_argument("--image-width", type=int, default=DEFAULT_IMAGE_SIZE[1])
     p.add_argument("--cameras", default=None, help="cameras fused into the point cloud (sim default: front,left,"
                    f"right; metaworld: {','.join(MW.CAMERAS)})")
     p.add_argument("--video-cameras", default=None, help="cameras stored as observation.images.<cam> (sim "

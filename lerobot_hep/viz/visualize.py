@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_hep.pointcloud import camera_names
+from lerobot_hep.pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN, camera_names
 from lerobot_hep.viz import rerun_log as rl
 
-SIM_WORKSPACE = ((0.3, -0.2, -0.02), (0.7, 0.2, 0.38))  # lerobot_hep.sim.constants (kept here: no sim import)
+SIM_WORKSPACE = (UR5E_WORKSPACE_MIN, UR5E_WORKSPACE_MAX)  # the UR5e suite's box (without importing the sim)
 
 
 def load_policy(pretrained_dir: str | Path, device: str = "cpu"):

@@ -314,11 +314,11 @@ def test_sim_keeps_the_scene_box_by_default():
 def test_default_point_cloud_box_is_the_policy_workspace():
     import dataclasses
 
+    from lerobot_hep.pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN
     from lerobot_hep.policy.configuration_hep import HEPConfig
-    from lerobot_hep.real.config_ur5e import POLICY_WORKSPACE_MAX, POLICY_WORKSPACE_MIN
 
     defaults = {f.name: f.default for f in dataclasses.fields(HEPConfig)}
-    assert POLICY_WORKSPACE_MIN == defaults["workspace_min"] and POLICY_WORKSPACE_MAX == defaults["workspace_max"]
+    assert UR5E_WORKSPACE_MIN == defaults["workspace_min"] and UR5E_WORKSPACE_MAX == defaults["workspace_max"]
 
 
 def test_sim_default_box_still_clamps_unchanged(make_robot):

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from ...pointcloud import check_point_cloud_feature, check_workspace_box
+from ...pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN, check_point_cloud_feature, check_workspace_box
 from ...policy.configuration_hep import AdamWWarmupCosinePresets
 
 
@@ -45,8 +45,8 @@ class DP3Config(AdamWWarmupCosinePresets, PreTrainedConfig):
     # --- Point cloud -----------------------------------------------------------------------------------------------
     num_points: int = 1024  # points per cloud after cropping (DP3 uses 512 or 1024)
     use_rgb: bool = False  # False: xyz only (DP3's default); True: xyz + rgb per point
-    workspace_min: tuple[float, float, float] = (0.3, -0.2, -0.02)  # lower corner of the crop box (metres)
-    workspace_max: tuple[float, float, float] = (0.7, 0.2, 0.38)  # upper corner of the crop box (metres)
+    workspace_min: tuple[float, float, float] = UR5E_WORKSPACE_MIN  # lower corner of the crop box (metres)
+    workspace_max: tuple[float, float, float] = UR5E_WORKSPACE_MAX  # upper corner of the crop box (metres)
 
     # --- Point encoder (DP3's) ---------------------------------------------------------------------------------------
     encoder_widths: tuple[int, ...] = (64, 128, 256)  # per-point MLP widths, each Linear + LayerNorm + ReLU
