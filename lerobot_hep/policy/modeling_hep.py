@@ -73,8 +73,10 @@ class HEPPolicy(PreTrainedPolicy):
 
     @property
     def planner(self) -> HEPModel:
-        """The weights that plan: the EMA with ``use_ema``, else the trained model."""
-        return self.ema.module if self.ema is not None else self.model
+        """The weights that plan: the EMA with ``use_ema`` once it has been updated (lerobot-train updates it every
+        step; a training loop that never calls :meth:`update` keeps planning with its trained weights), else the
+        trained model."""
+        return self.ema.module if self.ema is not None and int(self.ema.n_averaged) > 0 else self.model
 
     def reset(self):
         """Clear the state history and the action queue; call on ``env.reset()``."""

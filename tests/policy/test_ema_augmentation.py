@@ -113,6 +113,14 @@ def test_ema_follows_equidiffs_decay_and_plans(dataset):
         policy.update()
 
 
+def test_an_ema_never_updated_does_not_plan(dataset):
+    """A training loop that never calls update() must not plan with the EMA's initial weights."""
+    policy = HEPPolicy(make_config(use_ema=True))
+    assert policy.planner is policy.model
+    policy.update()
+    assert policy.planner is policy.ema.module
+
+
 def test_ema_checkpoints_load_into_either_setting(tmp_path, dataset):
     policy, _ = train_steps(dataset, 2, use_ema=True)
     policy.save_pretrained(tmp_path / "ema")
