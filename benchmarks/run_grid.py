@@ -50,9 +50,10 @@ SUITES = {
 }
 EVAL_SEED0 = 100_000  # demos use seeds 0.. (plus retries of failed ones); far below this
 BATCH_SIZE = 16  # hep_cpu.json's batch size, used for every method
-# lerobot-eval's parallel envs: one denoiser call then serves 10 episodes; on 2 cores about twice the episodes per
-# second of a batch of 2, with the same episode seeds (lerobot-eval seeds episode i with --seed + i either way)
-EVAL_BATCH_SIZE = 10
+# lerobot-eval's parallel envs. A batch runs until its slowest episode ends and keeps rendering the finished ones,
+# which costs more than batching the denoiser saves: 20 reach_target episodes took 124 s at 2 and 217 s at 10 (2 cores).
+# The episode seeds are the same at any batch size (lerobot-eval seeds episode i with --seed + i).
+EVAL_BATCH_SIZE = 2
 
 # HEP variants: overrides on top of lerobot_hep/configs/hep_cpu.json; the ablations in the paper's order (best first).
 HEP_METHODS = {

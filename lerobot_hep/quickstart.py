@@ -29,8 +29,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=30, help="expert demonstrations to generate")
     parser.add_argument("--steps", type=int, default=1500, help="training steps (batch 16)")
     parser.add_argument("--eval-episodes", type=int, default=20)
-    parser.add_argument("--eval-batch-size", type=int, default=10,
-                        help="parallel lerobot-eval envs (one denoiser call serves all of them)")
+    parser.add_argument("--eval-batch-size", type=int, default=2,
+                        help="parallel lerobot-eval envs (a batch runs until its slowest episode ends)")
     parser.add_argument("--output", type=Path, default=Path("outputs/quickstart"))
     parser.add_argument("--seed", type=int, default=1000, help="first evaluation seed (demos use seeds from 0)")
     parser.add_argument("--fresh", action="store_true", help="delete previous outputs first")

@@ -6,8 +6,10 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 (lerobot-train's ``--batch_size``).
 
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
-gradient clipping, the warm-up + cosine schedule, and the keypose head's training (``keypose_logit_scale``,
-``keypose_target_sigma``, ``keypose_gripper_input``; ``benchmarks/diagnose_keypose.py`` measures them). The
+gradient clipping, the warm-up + cosine schedule, the keypose head's training (``keypose_logit_scale``,
+``keypose_target_sigma``, ``keypose_gripper_input``; ``benchmarks/diagnose_keypose.py`` measures them), the EMA of
+the weights that plans (``use_ema``, EquiDiff's) and training-time scene augmentation (``augment_*``, off here, on in
+the CPU preset; ``benchmarks/learning_curve.py`` measured both). The
 defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the
 quickstart.
 """
@@ -107,7 +109,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     # --- Training-time augmentation (augmentation.py) and the weights that plan -------------------------------------
     augment_yaw_deg: float = 0.0  # rotate each training scene about the workspace axis by U[-this, this] deg (0: off)
     augment_shift_voxels: float = 0.0  # shift each training scene by U[-this, this] voxels per axis (0: off)
-    use_ema: bool = False  # plan with an exponential moving average of the weights (EquiDiff's); trained weights if off
+    use_ema: bool = True  # plan with an exponential moving average of the weights (EquiDiff's); trained weights if off
     ema_power: float = 0.75  # EMA warm-up: decay after n updates is 1 - (1 + n) ** -ema_power (EquiDiff's)
     ema_max_decay: float = 0.9999  # cap on the EMA decay (EquiDiff's)
 
