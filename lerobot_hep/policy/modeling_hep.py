@@ -260,7 +260,7 @@ def _refuse_version_0_1_checkpoints(module, state_dict, prefix, *_) -> None:
 
 
 class WeightEMA(nn.Module):
-    """An exponential moving average of a :class:`HEPModel`'s weights (EquiDiff's EMA), itself a ``HEPModel``.
+    """An exponential moving average of a :class:`HEPModel`'s weights (EquiDiff's EMA), held in a ``HEPModel``.
 
     After ``n`` updates the decay is ``min(ema_max_decay, 1 - (1 + n) ** -ema_power)`` (0 at the first update, which
     copies); batch-norm statistics are copied, not averaged, as EquiDiff does. (``torch.optim.swa_utils.AveragedModel``
