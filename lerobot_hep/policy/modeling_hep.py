@@ -23,7 +23,7 @@ from torch import Tensor, nn
 
 from .. import __version__
 from ..pointcloud import OBS_POINT_CLOUD
-from .augmentation import move_positions, random_scene_transforms, transform_scene
+from .augmentation import random_scene_transforms, transform_scene
 from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
 from .frame_transfer import frame_transfer, inverse_frame_transfer
@@ -168,9 +168,8 @@ class HEPPolicy(PreTrainedPolicy):
         yaw, shift = random_scene_transforms(
             keypose.shape[0], c.augment_yaw_deg, c.augment_shift_voxels * (hi - lo) / c.grid_size, keypose.device
         )
-        moved = move_positions(keypose, center, yaw, shift)
-        stay = ~((moved >= lo) & (moved < hi)).all(-1)
         out_cloud, out_poses, out_keypose = transform_scene(cloud, poses, keypose, c.layout, center, yaw, shift)
+        stay = ~((out_keypose >= lo) & (out_keypose < hi)).all(-1)
         for out, original in zip([out_cloud, *out_poses, out_keypose], [cloud, *poses, keypose], strict=True):
             out[stay] = original[stay]
         return out_cloud, out_poses, out_keypose
