@@ -70,7 +70,7 @@ def env_speed(task_name: str, steps: int = 60) -> tuple[float, float]:
 
 
 def demo_minutes_per_100(task_name: str, episodes: int, workers: int) -> float:
-    from lerobot_hep.sim.generate import generate
+    from lerobot_hep.envs.generate import generate
 
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()

@@ -170,7 +170,7 @@ def judge_checkpoint(args, overrides: dict) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--root", type=Path, required=True, help="LeRobotDataset root (e.g. from lerobot_hep.sim.generate)")
+    p.add_argument("--root", type=Path, required=True, help="LeRobotDataset root (e.g. from lerobot_hep.envs.generate)")
     p.add_argument("--preset", type=Path, default=preset_path("hep_cpu"))
     p.add_argument("--set", action="append", default=[], metavar="FIELD=JSON", help="HEPConfig override")
     p.add_argument("--steps", type=int, default=600)

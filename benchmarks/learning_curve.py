@@ -10,9 +10,10 @@ A curve is identified by ``(task, demos, method, seed, rev)``: ``--method`` is o
 (``hep``, ``hep_no_stacked_voxel``, ...), ``--label`` names a variant made with extra ``--train-arg`` flags (e.g.
 ``--label lr1e-3 --train-arg=--policy.optimizer_lr=1e-3``), ``--rev`` runs training and evaluation on the code of
 that commit (checked out under ``<out>/worktrees/``, imported through ``PYTHONPATH``, with its own CPU preset).
-``--eval-variant NAME=FLAG`` (repeatable) also evaluates every checkpoint with the extra ``lerobot-eval`` flag and
-writes those rows as method ``<method>/<NAME>``: a paired comparison on the same training run, e.g.
-``--eval-variant trained=--policy.use_ema=false`` for the trained weights beside the EMA that plans by default.
+``--eval-variant NAME=FLAGS`` (repeatable) also evaluates every checkpoint with the extra ``lerobot-eval`` flags
+(space-separated) and writes those rows as method ``<method>/<NAME>``: a paired comparison on the same training run,
+e.g. ``--eval-variant trained=--policy.use_ema=false`` for the trained weights beside the EMA that plans by default,
+or ``--eval-variant "ddim10=--policy.noise_scheduler_type=DDIM --policy.num_inference_steps=10"`` for a sampler.
 
 Training saves a checkpoint every ``--eval-every`` steps; each is evaluated with ``--eval-episodes`` episodes on seeds
 from ``run_grid.EVAL_SEED0 + 1000 * seed`` (disjoint from the demos'). Every evaluated checkpoint appends one row
@@ -35,8 +36,9 @@ import sys
 import time
 from pathlib import Path
 
-from lerobot_hep.commands import console_script, run_stage
-from run_grid import EVAL_BATCH_SIZE, EVAL_SEED0, HEP_METHODS, SUITES, demos_dataset, load_rows, suite_of
+from lerobot_hep.commands import eval_command, resume_command, run_stage, train_command
+from lerobot_hep.envs.suites import suite_of
+from run_grid import EVAL_ARGS, EVAL_BATCH_SIZE, EVAL_SEED0, HEP_METHODS, demos_dataset, load_rows
 
 REPO = Path(__file__).resolve().parents[1]
 KEY = ("task", "demos", "method", "seed", "rev", "step")
@@ -75,33 +77,29 @@ def train(tree: Path, args, data: Path, run_dir: Path, env: dict) -> None:
     """Run (or resume) lerobot-train to ``args.steps``, saving every ``args.eval_every`` steps."""
     last = run_dir / "train" / "checkpoints" / "last"
     state = last / "training_state" / "training_step.json"
-    common = [f"--steps={args.steps}", f"--save_freq={args.eval_every}", f"--log_freq={args.log_freq}",
-              "--wandb.enable=false"]
+    schedule = dict(steps=args.steps, save_freq=args.eval_every, log_freq=args.log_freq)
     if state.exists() and json.loads(state.read_text())["step"] >= args.steps:
         return
     if state.exists():
-        cmd = [console_script("lerobot-train"), f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
-               "--resume=true", *common]
+        cmd = resume_command(run_dir / "train", **schedule)
     else:
         shutil.rmtree(run_dir / "train", ignore_errors=True)  # died before its first checkpoint
         (run_dir / "train.log").unlink(missing_ok=True)
-        _, preset, *_ = SUITES[suite_of(args.task)]
-        preset = tree / "configs" / preset.name  # that revision's preset (configs/ links to lerobot_hep/configs/)
-        cmd = [console_script("lerobot-train"), f"--config_path={preset}", *HEP_METHODS[args.method],
-               *args.train_arg, f"--dataset.repo_id=local/{args.task}_{args.demos}", f"--dataset.root={data}",
-               f"--output_dir={run_dir / 'train'}", f"--job_name=curve_{args.task}", f"--seed={args.seed}", *common]
+        # that revision's preset (configs/ links to lerobot_hep/configs/)
+        preset = tree / "configs" / f"{suite_of(args.task).preset}.json"
+        cmd = train_command([f"--config_path={preset}", *HEP_METHODS[args.method], *args.train_arg], data,
+                            f"local/{args.task}_{args.demos}", run_dir / "train", f"curve_{args.task}",
+                            seed=args.seed, **schedule)
     run_stage(cmd, run_dir / "train.log", env=env)
 
 
 def evaluate(args, checkpoint: Path, eval_dir: Path, env: dict, extra: tuple[str, ...] = ()) -> tuple[dict, float]:
-    env_type, _, eval_args, _ = SUITES[suite_of(args.task)]
+    suite = suite_of(args.task)
     shutil.rmtree(eval_dir, ignore_errors=True)
     start = time.time()
-    run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
-               f"--env.task={args.task}", *eval_args, f"--eval.n_episodes={args.eval_episodes}",
-               f"--eval.batch_size={min(EVAL_BATCH_SIZE, args.eval_episodes)}",
-               f"--seed={EVAL_SEED0 + 1000 * args.seed}",
-               f"--output_dir={eval_dir}", "--policy.device=cpu", *extra], eval_dir.with_suffix(".log"), env=env)
+    run_stage(eval_command(checkpoint, suite.env_type, args.task, args.eval_episodes, EVAL_BATCH_SIZE,
+                           EVAL_SEED0 + 1000 * args.seed, eval_dir, [*EVAL_ARGS.get(suite.name, []), *extra]),
+              eval_dir.with_suffix(".log"), env=env)
     return json.loads((eval_dir / "eval_info.json").read_text())["overall"], time.time() - start
 
 
@@ -122,8 +120,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--method", default="hep", choices=sorted(HEP_METHODS))
     p.add_argument("--label", default=None, help="row name of a --train-arg variant (default: --method)")
     p.add_argument("--train-arg", action="append", default=[], help="extra lerobot-train flag (repeatable)")
-    p.add_argument("--eval-variant", action="append", default=[], metavar="NAME=FLAG",
-                   help="also evaluate each checkpoint with this lerobot-eval flag, rows named <method>/NAME")
+    p.add_argument("--eval-variant", action="append", default=[], metavar="NAME=FLAGS",
+                   help="also evaluate each checkpoint with these lerobot-eval flags, rows named <method>/NAME")
     p.add_argument("--rev", default=None, help="train and evaluate the code of this git revision")
     p.add_argument("--seed", type=int, default=0, help="training seed (evaluation seeds follow from it)")
     p.add_argument("--steps", type=int, default=2000)
@@ -147,10 +145,10 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(str(e)) from None
     variants = {"": ()}
     for spec in args.eval_variant:
-        name, sep, flag = spec.partition("=")
-        if not (sep and name and flag.startswith("--")):
-            raise SystemExit(f"--eval-variant wants NAME=--flag=value, got {spec!r}")
-        variants["/" + name] = (flag,)
+        name, sep, flags = spec.partition("=")
+        if not (sep and name and flags.split() and all(f.startswith("--") for f in flags.split())):
+            raise SystemExit(f"--eval-variant wants NAME='--flag=value [--flag=value ...]', got {spec!r}")
+        variants["/" + name] = tuple(flags.split())
     tree, rev = checkout(out, args.rev)
     method = args.label or args.method
     pythonpath = os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)

@@ -29,25 +29,18 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
-from lerobot_hep.commands import console_script, run_stage
-from lerobot_hep.metaworld.constants import TASK_NAMES as METAWORLD_TASKS
+from lerobot_hep.commands import eval_command, generate_command, run_stage, train_command
+from lerobot_hep.envs.suites import SUITES, suite_of
 from lerobot_hep.presets import preset_path
-from lerobot_hep.sim.registration import TASK_NAMES as SIM_TASKS
 
 REPO = Path(__file__).resolve().parents[1]
 # Meta-World's own limit is 500 steps (80 Hz); the scripted demos of the grid's tasks take 50-95 steps, so 150 steps
 # leave room for a slower policy while a failed episode costs 150 rather than 500 CPU-rendered steps.
 MW_EPISODE_LENGTH = 150
-# Per suite: the env type lerobot-eval builds, HEP's CPU preset, extra lerobot-eval arguments and the table heading.
-SUITES = {
-    "sim": ("hep_sim", preset_path("hep_cpu"), [], "UR5e suite (`hep_sim`)"),
-    "metaworld": ("hep_metaworld", preset_path("hep_metaworld_cpu"),
-                  [f"--env.episode_length={MW_EPISODE_LENGTH}"], "Meta-World (`hep_metaworld`)"),
-}
+EVAL_ARGS = {"metaworld": [f"--env.episode_length={MW_EPISODE_LENGTH}"]}  # extra lerobot-eval flags per suite
 EVAL_SEED0 = 100_000  # demos use seeds 0.. (plus retries of failed ones); far below this
 BATCH_SIZE = 16  # hep_cpu.json's batch size, used for every method
 # lerobot-eval's parallel envs. A batch runs until its slowest episode ends and keeps rendering the finished ones,
@@ -94,15 +87,6 @@ def method_args(method: str, preset: Path) -> list[str]:
     return [f"--config_path={preset}", *HEP_METHODS[method]]
 
 
-def suite_of(task: str) -> str:
-    """``"sim"`` for the UR5e suite's tasks, ``"metaworld"`` for the wrapped Meta-World ones."""
-    if task in SIM_TASKS:
-        return "sim"
-    if task in METAWORLD_TASKS:
-        return "metaworld"
-    raise ValueError(f"unknown task {task!r}; UR5e suite: {list(SIM_TASKS)}, Meta-World: {list(METAWORLD_TASKS)}")
-
-
 def train_range(yaw_range: str | None, region: str | None) -> str:
     """Row label of the demos' placement range: ``"full"``, ``"yaw0:90"``, ``"xy0.38:-0.12:0.5:0.12"`` or both."""
     parts = [f"yaw{yaw_range.replace(',', ':')}" if yaw_range else "",
@@ -120,8 +104,7 @@ def demos_dataset(out: Path, task: str, demos: int, yaw_range: str | None = None
         data.parent.mkdir(parents=True, exist_ok=True)
         restrict = ([f"--object-yaw-range={yaw_range}"] if yaw_range else []) + \
             ([f"--spawn-region={region}"] if region else [])
-        run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--suite", suite_of(task), "--task", task,
-                   "--episodes", str(demos), "--root", str(data), "--workers", "2", "--seed", "0", *restrict],
+        run_stage(generate_command(task, demos, data, suite=suite_of(task).name, extra=restrict),
                   out / "data" / f"{name}.log")
         marker.touch()
     return data
@@ -135,19 +118,15 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     shutil.rmtree(row_dir, ignore_errors=True)  # leftovers of an interrupted attempt
     row_dir.mkdir(parents=True)
     start = time.time()
-    env_type, preset, eval_args, _ = SUITES[suite_of(task)]
-    base = method_args(method, preset)
+    suite = suite_of(task)
+    base = method_args(method, preset_path(suite.preset))
     checkpoint = row_dir / "train" / "checkpoints" / "last" / "pretrained_model"
-    run_stage([console_script("lerobot-train"), *base, f"--dataset.repo_id=local/{task}_{demos}",
-               f"--dataset.root={data}", f"--output_dir={row_dir / 'train'}", f"--job_name={method}_{task}_{demos}",
-               f"--steps={steps}", f"--save_freq={steps}", f"--log_freq={max(1, min(50, steps // 10))}",
-               f"--seed={seed}", "--wandb.enable=false"], row_dir / "train.log")
+    run_stage(train_command(base, data, f"local/{task}_{demos}", row_dir / "train", f"{method}_{task}_{demos}",
+                            steps=steps, save_freq=steps, log_freq=max(1, min(50, steps // 10)), seed=seed),
+              row_dir / "train.log")
     train_wall = time.time() - start
-    run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", f"--env.type={env_type}",
-               f"--env.task={task}", *eval_args, f"--eval.n_episodes={episodes}",
-               f"--eval.batch_size={min(EVAL_BATCH_SIZE, episodes)}", f"--seed={EVAL_SEED0 + 1000 * seed}",
-               f"--output_dir={row_dir / 'eval'}", "--policy.device=cpu"],
-              row_dir / "eval.log")
+    run_stage(eval_command(checkpoint, suite.env_type, task, episodes, EVAL_BATCH_SIZE, EVAL_SEED0 + 1000 * seed,
+                           row_dir / "eval", EVAL_ARGS.get(suite.name, [])), row_dir / "eval.log")
     overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]
     from lerobot_hep.viz.plots import wilson_interval
 
@@ -204,11 +183,9 @@ def report(out: Path, rows: list[dict]) -> None:
              f"Seeds: {sorted({r['seed'] for r in rows})}; episodes per row: "
              f"{sorted({r['episodes'] for r in rows})}; train steps: {sorted({r['train_steps'] for r in rows})}."]
     plots = []
-    for suite, (*_, heading) in SUITES.items():
-        suite_rows = [r for r in full if suite_of(r["task"]) == suite]
-        if not suite_rows:
-            continue
-        lines += ["", f"## {heading}", "", *_success_table(suite_rows)]
+    for suite in dict.fromkeys(suite_of(r["task"]).name for r in full):  # in the order the rows first name them
+        suite_rows = [r for r in full if suite_of(r["task"]).name == suite]
+        lines += ["", f"## {SUITES[suite].title} (`{SUITES[suite].env_type}`)", "", *_success_table(suite_rows)]
         methods = [m for m in METHODS if any(r["method"] == m for r in suite_rows)]
         suffix = "" if suite == "sim" else f"_{suite}"
         plots += [plot_success_vs_demos(suite_rows, out / f"success_vs_demos{suffix}.png", methods=methods),
@@ -251,7 +228,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"unknown methods {unknown}; known: {METHODS}")
     tasks = args.tasks.split(",")
     try:
-        suites = {suite_of(t) for t in tasks}
+        suites = {suite_of(t).name for t in tasks}
     except ValueError as e:
         raise SystemExit(str(e)) from None
     if (args.object_yaw_range or args.spawn_region) and "metaworld" in suites:

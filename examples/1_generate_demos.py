@@ -2,7 +2,7 @@
 
     python examples/1_generate_demos.py [--task pick_lift] [--episodes 4] [--root outputs/examples/demos]
 
-The same generator is ``python -m lerobot_hep.sim.generate`` on the command line. Each frame holds the fused,
+The same generator is ``python -m lerobot_hep.envs.generate`` on the command line. Each frame holds the fused,
 cropped point cloud ``observation.point_cloud`` (N, 6) (xyz in metres in the robot-base frame, rgb in [0, 1]), the
 end-effector state ``observation.state`` and the absolute action (both ``pose10``: xyz, 6-D rotation, gripper).
 HEP's high level is trained on the keypose of the next keyframe (a gripper change or a pause of the arm).
@@ -15,8 +15,8 @@ from pathlib import Path
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_hep.envs.generate import generate
 from lerobot_hep.policy.keyframes import KeyframeTable
-from lerobot_hep.sim.generate import generate
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -8,12 +8,12 @@ teleoperator (``--teleop.type=spacemouse``).
 LeRobot's CLIs import it through the ``lerobot_policy_hep`` shim.
 """
 
-__version__ = "0.2.0"  # before the imports: submodules read it
-
 from .baselines.dp3.configuration_dp3 import DP3Config
 from .metaworld.config import HEPMetaWorldEnvConfig
 from .policy.configuration_hep import HEPConfig
 from .real import SpaceMouseConfig, UR5eConfig
 from .sim.config import HEPSimEnvConfig
+from .version import __version__
 
-__all__ = ["DP3Config", "HEPConfig", "HEPMetaWorldEnvConfig", "HEPSimEnvConfig", "SpaceMouseConfig", "UR5eConfig"]
+__all__ = ["DP3Config", "HEPConfig", "HEPMetaWorldEnvConfig", "HEPSimEnvConfig", "SpaceMouseConfig", "UR5eConfig",
+           "__version__"]

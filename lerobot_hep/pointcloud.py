@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 __all__ = [
+    "DEFAULT_IMAGE_SIZE",
     "OBS_POINT_CLOUD",
     "UR5E_WORKSPACE_MAX",
     "UR5E_WORKSPACE_MIN",
@@ -35,6 +36,7 @@ __all__ = [
 ]
 
 OBS_POINT_CLOUD = "observation.point_cloud"  # the LeRobot feature / batch key of a cloud (next to OBS_STATE)
+DEFAULT_IMAGE_SIZE = (120, 160)  # (H, W) of the simulated RGB-D cameras, unless a suite sets its own
 # The UR5e tabletop workspace (robot-base frame, metres; table top at z = 0): HEPConfig's default voxel grid, the
 # simulated suite's crop box and the real robot's default crop box. x and y extents are equal (rotations about z).
 UR5E_WORKSPACE_MIN = (0.3, -0.2, -0.02)

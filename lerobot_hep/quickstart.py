@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from .commands import console_script, run_stage
+from .commands import eval_command, generate_command, resume_command, run_stage, train_command
 from .presets import preset_path
 
 
@@ -44,27 +44,22 @@ def main(argv: list[str] | None = None) -> None:
 
     # 1. Demonstrations (skipped when a finished dataset is there; an interrupted run restarts cleanly).
     if not (data / "meta" / "info.json").exists():
-        run_stage([sys.executable, "-m", "lerobot_hep.sim.generate", "--task", args.task,
-                   "--episodes", str(args.episodes), "--root", str(data), "--workers", "2",
-                   "--video-cameras", ""])  # HEP reads no images
+        # HEP reads no images: no video cameras
+        run_stage(generate_command(args.task, args.episodes, data, extra=["--video-cameras", ""]))
 
     # 2. Training with the CPU preset (resumes from the last checkpoint after an interruption).
     last = train_dir / "checkpoints" / "last"
     done = last / "training_state" / "training_step.json"
     log = out / "train.log"
     if not done.exists() or json.loads(done.read_text())["step"] < args.steps:
-        common = [f"--steps={args.steps}", f"--save_freq={max(args.steps // 5, 1)}",
-                  f"--log_freq={min(50, max(args.steps // 10, 1))}",
-                  "--wandb.enable=false"]
+        schedule = dict(steps=args.steps, save_freq=max(args.steps // 5, 1), log_freq=min(50, max(args.steps // 10, 1)))
         if done.exists():
-            cmd = [console_script("lerobot-train"), f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
-                   "--resume=true", *common]
+            cmd = resume_command(train_dir, **schedule)
         else:
             if train_dir.exists():  # a run that died before its first checkpoint: nothing to resume
                 shutil.rmtree(train_dir)
-            cmd = [console_script("lerobot-train"), f"--config_path={preset_path('hep_cpu')}",
-                   f"--dataset.repo_id=local/{args.task}", f"--dataset.root={data}", f"--output_dir={train_dir}",
-                   f"--job_name=hep_{args.task}", *common]
+            cmd = train_command([f"--config_path={preset_path('hep_cpu')}"], data, f"local/{args.task}", train_dir,
+                                f"hep_{args.task}", **schedule)
         run_stage(cmd, log)
     checkpoint = last / "pretrained_model"
 
@@ -73,10 +68,8 @@ def main(argv: list[str] | None = None) -> None:
     if not info_file.exists():
         if eval_dir.exists():
             shutil.rmtree(eval_dir)
-        run_stage([console_script("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=hep_sim",
-                   f"--env.task={args.task}", f"--eval.n_episodes={args.eval_episodes}",
-                   f"--eval.batch_size={args.eval_batch_size}", f"--seed={args.seed}", f"--output_dir={eval_dir}",
-                   "--policy.device=cpu"])
+        run_stage(eval_command(checkpoint, "hep_sim", args.task, args.eval_episodes, args.eval_batch_size, args.seed,
+                               eval_dir))
     overall = json.loads(info_file.read_text())["overall"]
 
     # 4. A plot of the training curves and a rerun recording of one rollout with the keypose heatmaps.

@@ -17,6 +17,7 @@ def example(name):
     return module
 
 
+@pytest.mark.slow
 def test_examples_generate_train_and_evaluate(tmp_path, capsys):
     demos, hep = tmp_path / "demos", tmp_path / "hep"
     example("1_generate_demos").main(["--task", "reach_target", "--episodes", "2", "--num-points", "256",

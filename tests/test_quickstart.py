@@ -6,7 +6,10 @@ import re
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow
 def test_quickstart_runs_every_stage_and_resumes(tmp_path):
     out = tmp_path / "qs"
     cmd = [sys.executable, "-m", "lerobot_hep.quickstart", "--task", "reach_target", "--episodes", "2", "--steps", "4",
@@ -24,4 +27,4 @@ def test_quickstart_runs_every_stage_and_resumes(tmp_path):
     # A rerun finds every stage done and only redraws the outputs.
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
-    assert "lerobot-train" not in again.stdout and "lerobot_hep.sim.generate" not in again.stdout
+    assert "lerobot-train" not in again.stdout and "lerobot_hep.envs.generate" not in again.stdout

@@ -54,7 +54,7 @@ def test_report_leaves_out_empty_columns(tmp_path):
 
 
 def test_suite_of_tasks_and_refusals(tmp_path):
-    assert run_grid.suite_of("slide_block") == "sim" and run_grid.suite_of("drawer-open-v3") == "metaworld"
+    assert run_grid.suite_of("slide_block").name == "sim" and run_grid.suite_of("drawer-open-v3").name == "metaworld"
     with pytest.raises(ValueError, match="unknown task 'reach'"):
         run_grid.suite_of("reach")
     with pytest.raises(SystemExit, match="unknown task"):
@@ -64,8 +64,8 @@ def test_suite_of_tasks_and_refusals(tmp_path):
 
 
 def test_dp3_rows_crop_to_the_suite_box():
-    _, sim_preset, *_ = run_grid.SUITES["sim"]
-    _, mw_preset, *_ = run_grid.SUITES["metaworld"]
+    sim_preset = run_grid.preset_path(run_grid.SUITES["sim"].preset)
+    mw_preset = run_grid.preset_path(run_grid.SUITES["metaworld"].preset)
     assert run_grid.method_args("dp3", sim_preset) == run_grid.DP3  # HEP's default box, which DP3Config shares
     mw = run_grid.method_args("dp3", mw_preset)
     assert "--policy.workspace_min=[-0.35,0.35,-0.02]" in mw and "--policy.workspace_max=[0.35,1.05,0.5]" in mw

@@ -11,10 +11,11 @@ from typing import ClassVar
 
 from lerobot.envs.configs import EnvConfig
 
+from lerobot_hep.envs.config import PointCloudEnvConfig
+from lerobot_hep.envs.suites import Suite
 from lerobot_hep.metaworld import constants as C
-from lerobot_hep.metaworld.registration import gym_id
+from lerobot_hep.metaworld.registration import SUITE
 from lerobot_hep.pointcloud import camera_names
-from lerobot_hep.sim.config import PointCloudEnvConfig
 
 
 @EnvConfig.register_subclass("hep_metaworld")
@@ -22,9 +23,10 @@ from lerobot_hep.sim.config import PointCloudEnvConfig
 class HEPMetaWorldEnvConfig(PointCloudEnvConfig):
     """Options of the Meta-World wrapper (see :class:`lerobot_hep.metaworld.env.HEPMetaWorldEnv`); actions and
     states are ``[x, y, z, gripper]`` (D = 4). ``episode_length`` defaults to Meta-World's 500 steps; the keys are
-    those ``python -m lerobot_hep.sim.generate --suite metaworld`` writes."""
+    those ``python -m lerobot_hep.envs.generate --suite metaworld`` writes."""
 
     state_dim: ClassVar[int] = len(C.STATE_NAMES)
+    suite: ClassVar[Suite] = SUITE
 
     task: str = "reach-v3"
     fps: int = C.RENDER_FPS
@@ -35,20 +37,10 @@ class HEPMetaWorldEnvConfig(PointCloudEnvConfig):
     fast_render: bool = True  # no shadows, reflections, skybox or anti-aliasing (depth is unaffected)
 
     def __post_init__(self):
-        if self.task not in C.TASKS:
-            raise ValueError(f"hep_metaworld: unknown task {self.task!r}; available: {list(C.TASK_NAMES)}")
         for cam in [*camera_names(self.cameras), *camera_names(self.pixel_cameras)]:
             if cam not in C.ALL_CAMERAS:
                 raise ValueError(f"hep_metaworld: unknown camera {cam!r}; available: {list(C.ALL_CAMERAS)}")
         super().__post_init__()
-
-    @property
-    def package_name(self) -> str:
-        return "lerobot_hep.metaworld.registration"
-
-    @property
-    def gym_id(self) -> str:
-        return gym_id(self.task)
 
     @property
     def gym_kwargs(self) -> dict:

@@ -1,6 +1,6 @@
 """Gymnasium env: one Meta-World V3 task seen as a coloured point cloud, driven by absolute translation targets.
 
-Observation (dict), the keys of :class:`lerobot_hep.sim.env.HEPSimEnv`:
+Observation (dict), the keys of :class:`lerobot_hep.envs.base.PointCloudEnv`:
     ``point_cloud`` (N, 6) float32 ``[xyz (m, Meta-World world frame), rgb 0..1]`` fused from the RGB-D renders of
     ``cameras``, cropped to ``constants.WORKSPACE_MIN/MAX``, farthest-point sampled;
     ``agent_pos`` (4,) float32 ``[hand x, y, z, gripper]`` (Meta-World's hand position, ``obs[0:3]``; gripper
@@ -18,84 +18,53 @@ Seeding: ``reset(seed=s)`` draws the task's random object / goal placement with 
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
-import torch
 from gymnasium import spaces
 
+from lerobot_hep.envs.base import PointCloudEnv
 from lerobot_hep.metaworld import constants as C
-from lerobot_hep.pointcloud import camera_names
+from lerobot_hep.pointcloud import RGBDFrame, add_depth_noise, mujoco_camera_intrinsics, mujoco_camera_to_world
 
 
-def check_task(task: str) -> str:
-    if task not in C.TASKS:
-        raise ValueError(f"hep_metaworld: unknown task {task!r}; available: {list(C.TASK_NAMES)}")
-    return task
-
-
-class HEPMetaWorldEnv(gym.Env):
+class HEPMetaWorldEnv(PointCloudEnv):
     """One Meta-World V3 task (``constants.TASK_NAMES``) as a gymnasium env; see the module doc.
 
     Args:
         task: Meta-World task name, e.g. ``"reach-v3"``.
-        num_points: N of the point cloud.
-        observation_height, observation_width: RGB-D render size (also the ``pixels`` size).
-        cameras: cameras fused into the cloud (names or a comma-separated string; ``constants.ALL_CAMERAS``).
-        pixel_cameras: cameras returned under ``pixels`` (empty: no ``pixels`` key).
-        episode_length: steps before truncation (default 500, Meta-World's ``max_path_length``).
-        depth_noise: D455-like depth noise and holes before back-projection (``lerobot_hep.pointcloud``).
-        sampling: ``"fps"`` or ``"random"`` point sampling.
-        terminate_on_success: end the episode at the first success.
-        render_mode: ``"rgb_array"``; ``render()`` returns the first pixel camera at ``visualization_*`` size.
         fast_render: shadows, reflections, skybox and anti-aliasing off (about 10x faster RGB on CPU; the depth
             and so the cloud's geometry are unchanged).
+        **options: :class:`PointCloudEnv`'s (``num_points``, ``cameras`` from ``constants.ALL_CAMERAS``,
+            ``pixel_cameras``, ``episode_length`` (default 500, Meta-World's ``max_path_length``), ...).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": C.RENDER_FPS}
-    STATE_NAMES = ACTION_NAMES = C.STATE_NAMES  # dataset feature names (lerobot_hep.sim.generate)
+    NAME = "hep_metaworld"
+    TASK_NAMES = C.TASK_NAMES
+    STATE_NAMES = ACTION_NAMES = C.STATE_NAMES
     ROBOT_TYPE = "sawyer"
+    WORKSPACE_MIN, WORKSPACE_MAX = C.WORKSPACE_MIN, C.WORKSPACE_MAX
+    ALL_CAMERAS, CAMERAS, PIXEL_CAMERAS = C.ALL_CAMERAS, C.CAMERAS, C.PIXEL_CAMERAS
+    IMAGE_SIZE = C.DEFAULT_IMAGE_SIZE
+    default_episode_length = C.MAX_EPISODE_STEPS
 
     @staticmethod
     def describe(task: str) -> str:
-        """Language description of ``task`` (the dataset's task string)."""
-        return C.TASKS[check_task(task)]
+        return C.TASKS[task]
 
-    def __init__(self, task: str = "reach-v3", num_points: int = 1024, observation_height: int = 120,
-                 observation_width: int = 160, cameras=C.CAMERAS, pixel_cameras=C.PIXEL_CAMERAS,
-                 episode_length: int | None = None, depth_noise: bool = False, sampling: str = "fps",
-                 terminate_on_success: bool = True, render_mode: str | None = "rgb_array",
-                 visualization_height: int = 240, visualization_width: int = 320, fast_render: bool = True):
-        self.task = check_task(task)
-        self.task_description = C.TASKS[task]
-        self.num_points = int(num_points)
-        self.cameras = camera_names(cameras)
-        self.pixel_cameras = camera_names(pixel_cameras)
-        if not self.cameras:
-            raise ValueError("hep_metaworld: at least one camera is needed for the point cloud")
-        for cam in set(self.cameras) | set(self.pixel_cameras):
-            if cam not in C.ALL_CAMERAS:
-                raise ValueError(f"hep_metaworld: unknown camera {cam!r}; available: {list(C.ALL_CAMERAS)}")
-        if sampling not in ("fps", "random"):
-            raise ValueError(f"hep_metaworld: sampling must be 'fps' or 'random', got {sampling!r}")
-        if self.num_points < 1:
-            raise ValueError(f"hep_metaworld: num_points must be >= 1, got {num_points}")
-        self.image_size = (int(observation_height), int(observation_width))
-        self.visualization_size = (int(visualization_height), int(visualization_width))
-        self._max_episode_steps = int(episode_length or C.MAX_EPISODE_STEPS)
-        if self._max_episode_steps < 1:
-            raise ValueError(f"hep_metaworld: episode_length must be >= 1, got {episode_length}")
-        self.depth_noise, self.sampling = bool(depth_noise), sampling
-        self.terminate_on_success = terminate_on_success
-        self.render_mode = render_mode
+    def __init__(self, task: str = "reach-v3", fast_render: bool = True, **options):
         self.fast_render = bool(fast_render)
+        self.raw_observation: np.ndarray | None = None  # Meta-World's 39-D state (its scripted policies read it)
+        super().__init__(task, **options)
+        self._raw.max_path_length = max(self._max_episode_steps, C.MAX_EPISODE_STEPS)  # we truncate ourselves
 
-        from lerobot_hep.sim._mujoco import close_at_exit, mujoco  # MUJOCO_GL before metaworld imports mujoco
+    def _build_world(self) -> None:
+        from lerobot_hep.envs.headless_mujoco import RendererCache, mujoco  # MUJOCO_GL before metaworld's import
         # isort: split
 
         import metaworld
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS, ML1_args_kwargs
 
-        self._mujoco = mujoco
+        task = self.task
         self._raw = ALL_V3_ENVIRONMENTS[task]()
         kwargs = dict(ML1_args_kwargs[task]["kwargs"])
         kwargs.pop("task_id", None)
@@ -104,75 +73,35 @@ class HEPMetaWorldEnv(gym.Env):
         # placeholder rand_vec is replaced at every reset by one drawn from the episode seed.
         kwargs.update(rand_vec=(space.low + space.high) / 2, env_cls=type(self._raw), partially_observable=False)
         self._raw.set_task(metaworld._encode_task(task, kwargs))
-        self._raw.max_path_length = max(self._max_episode_steps, C.MAX_EPISODE_STEPS)  # we truncate ourselves
         self.action_scale = float(self._raw.action_scale)
+
+        def fast(renderer) -> None:
+            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                         mujoco.mjtRndFlag.mjRND_SKYBOX):
+                renderer.scene.flags[flag] = False
+
         if self.fast_render:
             self._raw.model.vis.quality.offsamples = 0  # before any renderer is made
-        self._renderers: dict[tuple[int, int], object] = {}
-        close_at_exit(self)
+        self._renderers = RendererCache(self._raw.model, configure=fast if self.fast_render else None)
 
-        n = self.num_points
-        obs = {
-            "point_cloud": spaces.Box(
-                np.array([*C.WORKSPACE_MIN, 0, 0, 0], dtype=np.float32) * np.ones((n, 1), np.float32),
-                np.array([*C.WORKSPACE_MAX, 1, 1, 1], dtype=np.float32) * np.ones((n, 1), np.float32),
-                dtype=np.float32,
-            ),
-            "agent_pos": spaces.Box(np.array([*C.HAND_MIN, 0], dtype=np.float32),
-                                    np.array([*C.HAND_MAX, 1], dtype=np.float32), dtype=np.float32),
-        }
-        if self.pixel_cameras:
-            h, w = self.image_size
-            obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), dtype=np.uint8) for c in self.pixel_cameras})
-        self.observation_space = spaces.Dict(obs)
-        self.action_space = spaces.Box(np.array([*self._raw.mocap_low, 0.0], dtype=np.float32),
-                                       np.array([*self._raw.mocap_high, 1.0], dtype=np.float32), dtype=np.float32)
-        self._step = 0
-        self.episode_seed: int | None = None
-        self._generator = torch.Generator()
-        self.success = False
-        self.raw_observation: np.ndarray | None = None  # Meta-World's 39-D state (its scripted policies read it)
-
-    # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        self.episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
-        self._generator.manual_seed(self.episode_seed)
+    def _reset_world(self, seed: int) -> bool:
         raw = self._raw
-        raw.seed(self.episode_seed)
+        raw.seed(seed)
         raw._freeze_rand_vec, raw.seeded_rand_vec = False, True  # draw placement (with its rejection loops) ...
         self.raw_observation, _ = raw.reset()
         raw._freeze_rand_vec = True  # ... once, from the seed; later internal calls reuse it
-        self._step = 0
-        self.success = False
-        return self._observation(), self._info()
+        return False
 
-    def step(self, action):
+    def _apply_action(self, action) -> tuple[float, bool]:
         if self.raw_observation is None:
             raise RuntimeError("hep_metaworld: call reset() before step()")
-        delta = self.absolute_to_delta(action)
-        self.raw_observation, reward, _, _, info = self._raw.step(delta)
-        self._step += 1
-        self.success = bool(info["success"])
-        terminated = bool(self.success and self.terminate_on_success)
-        truncated = self._step >= self._max_episode_steps
-        return self._observation(), float(reward), terminated, truncated, self._info()
-
-    def render(self):
-        cam = self.pixel_cameras[0] if self.pixel_cameras else self.cameras[0]
-        return _upright(self._render(cam, self.visualization_size, depth=False)[0])
+        self.raw_observation, reward, _, _, info = self._raw.step(self.absolute_to_delta(action))
+        return float(reward), bool(info["success"])
 
     def close(self):
-        renderers = getattr(self, "_renderers", {})  # absent when __init__ raised before making it
-        for r in renderers.values():
-            try:
-                r.close()
-            except Exception:  # noqa: BLE001  GL already torn down at interpreter exit
-                pass
-        renderers.clear()
-
-    def __del__(self):
-        self.close()
+        renderers = getattr(self, "_renderers", None)  # absent when __init__ raised before making it
+        if renderers is not None:
+            renderers.close()
 
     # ------------------------------------------------------------------ actions
     def absolute_to_delta(self, action) -> np.ndarray:
@@ -201,60 +130,30 @@ class HEPMetaWorldEnv(gym.Env):
         o = self.raw_observation
         return np.array([o[0], o[1], o[2], np.clip(1.0 - o[3], 0.0, 1.0)], dtype=np.float32)
 
-    def _renderer(self, size: tuple[int, int]):
-        r = self._renderers.get(size)
-        if r is None:
-            from lerobot_hep.sim._mujoco import register_exit_hook
-
-            mj = self._mujoco
-            r = mj.Renderer(self._raw.model, size[0], size[1])
-            if self.fast_render:
-                for flag in (mj.mjtRndFlag.mjRND_SHADOW, mj.mjtRndFlag.mjRND_REFLECTION, mj.mjtRndFlag.mjRND_SKYBOX):
-                    r.scene.flags[flag] = False
-            self._renderers[size] = r
-            register_exit_hook()  # after mujoco.egl registered its own teardown, so ours runs first
-        return r
-
-    def _render(self, camera: str, size: tuple[int, int], depth: bool = True):
-        r = self._renderer(size)
-        r.update_scene(self._raw.data, camera=camera)
-        rgb = r.render().copy()
-        if not depth:
-            return rgb, None
-        r.enable_depth_rendering()
-        d = r.render().astype(np.float32)
-        r.disable_depth_rendering()
-        return rgb, d
-
-    def rgbd_frames(self) -> list:
-        """``RGBDFrame`` per point-cloud camera (world frame; optionally with depth noise)."""
-        from lerobot_hep.pointcloud import RGBDFrame, add_depth_noise, mujoco_camera_intrinsics, mujoco_camera_to_world
-
+    def rgbd_frames(self) -> list[RGBDFrame]:
         frames = []
         model, data = self._raw.model, self._raw.data
         for cam in self.cameras:
-            rgb, depth = self._render(cam, self.image_size)
+            rgb, depth = self._renderers.rgbd(data, cam, self.image_size)
             if self.depth_noise:
                 depth = add_depth_noise(depth, self._generator).numpy()
             frames.append(RGBDFrame(rgb, depth, mujoco_camera_intrinsics(model, cam, *self.image_size),
                                     mujoco_camera_to_world(model, data, cam)))
         return frames
 
-    def _observation(self) -> dict:
-        from lerobot_hep.pointcloud import fuse_point_cloud
+    def _render_rgb(self, camera: str, size: tuple[int, int]) -> np.ndarray:
+        return self._renderers.rgb(self._raw.data, camera, size)
 
-        frames = self.rgbd_frames()
-        cloud = fuse_point_cloud(frames, C.WORKSPACE_MIN, C.WORKSPACE_MAX, self.num_points, self._generator,
-                                 self.sampling).numpy()
-        obs = {"point_cloud": cloud, "agent_pos": self.state_vector()}
-        if self.pixel_cameras:
-            rgb = {cam: f.rgb for cam, f in zip(self.cameras, frames, strict=True)}
-            obs["pixels"] = {c: _upright(rgb[c] if c in rgb else self._render(c, self.image_size, depth=False)[0])
-                             for c in self.pixel_cameras}
-        return obs
+    def _display(self, rgb: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(rgb[::-1, ::-1])  # Meta-World's cameras render upside down
 
-    def _info(self) -> dict:
-        return {"is_success": bool(self.success), "episode_seed": self.episode_seed}
+    def _state_space(self) -> spaces.Box:
+        return spaces.Box(np.array([*C.HAND_MIN, 0], dtype=np.float32), np.array([*C.HAND_MAX, 1], dtype=np.float32),
+                          dtype=np.float32)
+
+    def _action_space(self) -> spaces.Box:
+        return spaces.Box(np.array([*self._raw.mocap_low, 0.0], dtype=np.float32),
+                          np.array([*self._raw.mocap_high, 1.0], dtype=np.float32), dtype=np.float32)
 
     def make_expert(self, hold_steps: int = 5):
         """Meta-World's scripted policy for the current episode (call right after ``reset``); see
@@ -262,7 +161,3 @@ class HEPMetaWorldEnv(gym.Env):
         from lerobot_hep.metaworld.expert import MetaWorldExpert
 
         return MetaWorldExpert(self, hold_steps=hold_steps)
-
-
-def _upright(img: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(img[::-1, ::-1])

@@ -1,9 +1,10 @@
-"""Meta-World's own scripted policies (``metaworld.policies``) behind the expert interface of the UR5e suite.
+"""Meta-World's own scripted policies (``metaworld.policies``) behind the project's expert interface.
 
-:func:`lerobot_hep.sim.demos.run_expert_episode` drives any expert with ``act()`` (the next absolute action),
-``len(expert)`` (the step budget), ``keyframe_steps`` and, optionally, ``done`` (stop early). Meta-World's policies
-are closed loop: each ``act()`` reads the env's current 39-D Meta-World state, asks the policy for its delta action
-and turns it into the absolute ``[x, y, z, gripper]`` target that the wrapper maps back to exactly that delta.
+:func:`lerobot_hep.envs.demos.run_expert_episode` drives any :class:`lerobot_hep.envs.expert.Expert`: ``act()``
+(the next absolute action), ``len(expert)`` (the step budget), ``keyframe_steps`` and, optionally, ``done`` (stop
+early). Meta-World's policies are closed loop: each ``act()`` reads the env's current 39-D Meta-World state, asks
+the policy for its delta action and turns it into the absolute ``[x, y, z, gripper]`` target that the wrapper maps
+back to exactly that delta.
 """
 
 from __future__ import annotations
@@ -56,36 +57,3 @@ class MetaWorldExpert:
         self.t += 1
         return action
 
-
-def main(argv=None) -> None:
-    """``python -m lerobot_hep.metaworld.expert --tasks reach-v3,push-v3 --episodes 10``: the scripted experts'
-    success rate through the wrapper (seeds 0..episodes-1; success = Meta-World's criterion at the episode's end)."""
-    import argparse
-    import time
-
-    from lerobot_hep.metaworld.constants import TASK_NAMES
-    from lerobot_hep.metaworld.env import HEPMetaWorldEnv
-    from lerobot_hep.sim.demos import run_expert_episode
-
-    p = argparse.ArgumentParser(description=main.__doc__)
-    p.add_argument("--tasks", default=",".join(TASK_NAMES))
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0, help="first seed")
-    p.add_argument("--num-points", type=int, default=1024)
-    a = p.parse_args(argv)
-    for task in [t.strip() for t in a.tasks.split(",") if t.strip()]:
-        env = HEPMetaWorldEnv(task, num_points=a.num_points, pixel_cameras="", terminate_on_success=False)
-        t0, wins, lengths = time.time(), 0, []
-        try:
-            for seed in range(a.seed, a.seed + a.episodes):
-                ep = run_expert_episode(env, seed)
-                wins += ep.success
-                lengths.append(len(ep))
-        finally:
-            env.close()
-        print(f"{task}: {wins}/{a.episodes} successes, mean length {np.mean(lengths):.0f} steps, "
-              f"{(time.time() - t0) / a.episodes:.1f} s/episode", flush=True)
-
-
-if __name__ == "__main__":
-    main()

@@ -21,8 +21,8 @@ from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
-from .. import __version__
 from ..pointcloud import OBS_POINT_CLOUD
+from ..version import __version__
 from .augmentation import random_scene_transforms, transform_scene
 from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from lerobot_hep.pointcloud import DEFAULT_IMAGE_SIZE as DEFAULT_IMAGE_SIZE  # re-exported: (H, W) of the cameras
 from lerobot_hep.pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN
 
 CONTROL_HZ = 10  # the paper's real recording rate
@@ -39,5 +40,5 @@ FINGER_TRAVEL = GRIPPER_STROKE / 2
 GRIPPER_SLEW_PER_STEP = 0.34  # command units per control step: a full stroke takes ~0.3 s
 MAX_JOINT_STEP = 0.3  # rad per control step (3 rad/s, just under the UR5e's joint speed limit)
 
-CAMERAS = ("front", "left", "right")
-DEFAULT_IMAGE_SIZE = (120, 160)  # (H, W) of the simulated RGB-D cameras
+CAMERAS = ("front", "left", "right")  # every camera of the scene, all fused into the cloud by default
+PIXEL_CAMERAS = ("front",)  # returned as images by default (the diffusion baseline's view)

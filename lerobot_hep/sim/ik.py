@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_hep.sim._mujoco import mujoco
+from lerobot_hep.envs.headless_mujoco import mujoco
 from lerobot_hep.sim.transforms import rotation_error
 
 

@@ -1,26 +1,14 @@
-"""Gymnasium ids ``hep_sim/<task>-v0`` for every task; importing this module registers them (no mujoco import).
+"""The UR5e suite in the suite registry, and its gymnasium ids ``hep_sim/<task>-v0`` (no mujoco import).
 
 ``gym.make("hep_sim/pick_lift-v0", num_points=1024)`` builds :class:`lerobot_hep.sim.env.HEPSimEnv` lazily.
 """
 
 from __future__ import annotations
 
-import gymnasium as gym
+from lerobot_hep.envs.suites import Suite, register_suite
 
 TASK_NAMES = ("reach_target", "pick_lift", "push_button", "slide_block", "stack_blocks", "open_drawer")
-ENV_NAMESPACE = "hep_sim"
 
-
-def gym_id(task: str) -> str:
-    return f"{ENV_NAMESPACE}/{task}-v0"
-
-
-def register_envs() -> None:
-    for task in TASK_NAMES:
-        if gym_id(task) not in gym.registry:
-            # No max_episode_steps here: the env truncates itself at the task's limit (or ``episode_length``)
-            # and exposes ``_max_episode_steps``; lerobot-eval passes ``max_episode_steps`` to gym.make as well.
-            gym.register(id=gym_id(task), entry_point="lerobot_hep.sim.env:HEPSimEnv", kwargs={"task": task})
-
-
-register_envs()
+SUITE = register_suite(Suite(name="sim", package="lerobot_hep.sim", env_type="hep_sim",
+                             env_class_path="lerobot_hep.sim.env:HEPSimEnv", tasks=TASK_NAMES, preset="hep_cpu",
+                             title="UR5e suite", env_options=("spawn_region", "object_yaw_range")))

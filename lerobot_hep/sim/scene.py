@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_hep.envs.headless_mujoco import RendererCache, mujoco
 from lerobot_hep.policy.geometry import project_to_so3
 from lerobot_hep.sim import constants as C
-from lerobot_hep.sim._mujoco import close_at_exit, mujoco, register_exit_hook
 from lerobot_hep.sim.ik import DLSIK
 from lerobot_hep.sim.transforms import tool_down
 
@@ -56,11 +56,10 @@ class UR5eScene:
         self._arm_act = np.array([m.actuator(j).id for j in C.ARM_JOINTS])
         self._finger_act = np.array([m.actuator(j).id for j in ("left_finger", "right_finger")])
         self._tcp = m.site("tcp").id
-        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._renderers = RendererCache(self.model)
         self._safe_min, self._safe_max = np.array(C.SAFE_MIN), np.array(C.SAFE_MAX)
         self.rng = np.random.default_rng(0)
         self.home_q = self._solve_home()
-        close_at_exit(self)
         self.reset(0)
 
     # ------------------------------------------------------------------ state
@@ -149,29 +148,13 @@ class UR5eScene:
             self.task.after_step(self)
 
     # ---------------------------------------------------------------- cameras
-    def _renderer(self, size: tuple[int, int]):
-        r = self._renderers.get(size)
-        if r is None:
-            r = mujoco.Renderer(self.model, size[0], size[1])
-            self._renderers[size] = r
-            register_exit_hook()  # after mujoco.egl registered its own, so ours runs first (LIFO)
-        return r
-
     def render_rgbd(self, camera: str, image_size: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """RGB (H, W, 3) uint8 and metric planar depth (H, W) float32 from a fixed camera (row 0 = top)."""
-        r = self._renderer(tuple(image_size) if image_size else self.image_size)
-        r.update_scene(self.data, camera=camera)
-        rgb = r.render().copy()
-        r.enable_depth_rendering()
-        depth = r.render().astype(np.float32)
-        r.disable_depth_rendering()
-        return rgb, depth
+        return self._renderers.rgbd(self.data, camera, image_size or self.image_size)
 
     def render_rgb(self, camera: str, image_size: tuple[int, int] | None = None) -> np.ndarray:
         """RGB only (H, W, 3) uint8 (for videos)."""
-        r = self._renderer(tuple(image_size) if image_size else self.image_size)
-        r.update_scene(self.data, camera=camera)
-        return r.render().copy()
+        return self._renderers.rgb(self.data, camera, image_size or self.image_size)
 
     def camera_intrinsics(self, camera: str, image_size: tuple[int, int] | None = None) -> np.ndarray:
         """Pinhole ``K`` (3, 3) for ``render_rgbd`` images of this camera."""
@@ -207,13 +190,5 @@ class UR5eScene:
         return fuse_point_cloud(frames, C.WORKSPACE_MIN, C.WORKSPACE_MAX, num_points, generator, method).numpy()
 
     def close(self) -> None:
-        """Free the GL contexts (call before exit to avoid EGL teardown noise)."""
-        for r in self._renderers.values():
-            try:
-                r.close()
-            except Exception:  # noqa: BLE001  GL already torn down at interpreter exit: nothing left to free
-                pass
-        self._renderers.clear()
-
-    def __del__(self):
-        self.close()
+        """Free the GL contexts (they are also freed at interpreter exit)."""
+        self._renderers.close()

@@ -125,9 +125,10 @@ def log_expert_rollout(rec, task: str, seed: int = 0, max_steps: int | None = No
     """
     import gymnasium as gym
 
-    from lerobot_hep.sim.registration import gym_id
+    from lerobot_hep.sim.registration import SUITE
 
-    env = gym.make(gym_id(task), **sim_env_kwargs(num_points, max_steps, terminate_on_success=False, **env_kwargs))
+    kwargs = sim_env_kwargs(num_points, max_steps, terminate_on_success=False, **env_kwargs)
+    env = gym.make(SUITE.gym_id(task), **kwargs)
     try:
         obs, _ = env.reset(seed=seed)
         expert = env.unwrapped.make_expert()

@@ -169,6 +169,7 @@ def test_xyz_only_or_xyz_rgb(use_rgb):
     assert changed == use_rgb
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:.*py3nj.*:UserWarning")  # the HEP test helpers import escnn
 def test_lerobot_train_cli_two_steps(tmp_path, dataset):
     """LeRobot's own CLI finds the config, DP3Policy and make_dp3_pre_post_processors through the plugin."""

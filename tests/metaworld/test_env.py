@@ -12,9 +12,9 @@ pytest.importorskip("metaworld")
 import gymnasium as gym  # noqa: E402
 
 import lerobot_hep.metaworld  # noqa: E402,F401  (registers the gym ids)
+from lerobot_hep.envs.demos import run_expert_episode  # noqa: E402
 from lerobot_hep.metaworld import constants as C  # noqa: E402
 from lerobot_hep.metaworld.env import HEPMetaWorldEnv  # noqa: E402
-from lerobot_hep.sim.demos import run_expert_episode  # noqa: E402
 
 from .conftest import N_POINTS  # noqa: E402
 
@@ -97,15 +97,14 @@ def test_absolute_target_becomes_metaworld_delta_and_is_reached():
 def test_scripted_expert_succeeds_by_metaworlds_criterion(task):
     e = make(task, pixel_cameras="", terminate_on_success=False)
     try:
-        for seed in (0, 1):
-            ep = run_expert_episode(e, seed)
-            assert ep.success, f"{task} seed {seed}: expert failed in {len(ep)} steps"
-            assert len(ep) < e._max_episode_steps  # stopped by the expert (done), not by the step limit
-            assert ep.state.shape == (len(ep), 4) and ep.action.shape == (len(ep), 4)
-            raw = e._raw  # the wrapper's flag is Meta-World's own evaluation of the final state
-            _, metaworld_info = raw.evaluate_state(raw._last_stable_obs, e.absolute_to_delta(ep.action[-1]))
-            assert bool(metaworld_info["success"]) and e.success
-            assert ep.keyframe_steps and ep.keyframe_steps[-1] == len(ep) - 1
+        ep = run_expert_episode(e, 0)  # one episode per task (the generate tests record more seeds)
+        assert ep.success, f"{task}: expert failed in {len(ep)} steps"
+        assert len(ep) < e._max_episode_steps  # stopped by the expert (done), not by the step limit
+        assert ep.state.shape == (len(ep), 4) and ep.action.shape == (len(ep), 4)
+        raw = e._raw  # the wrapper's flag is Meta-World's own evaluation of the final state
+        _, metaworld_info = raw.evaluate_state(raw._last_stable_obs, e.absolute_to_delta(ep.action[-1]))
+        assert bool(metaworld_info["success"]) and e.success
+        assert ep.keyframe_steps and ep.keyframe_steps[-1] == len(ep) - 1
         e.reset(seed=0)  # and it is not "success" before anything happened
         _, metaworld_info = e._raw.evaluate_state(e.raw_observation, np.zeros(4))
         assert not metaworld_info["success"] and not e.success
@@ -160,7 +159,7 @@ def test_bad_inputs_raise_clear_errors():
     finally:
         e.close()
     with pytest.raises(ValueError, match="unknown suite"):
-        from lerobot_hep.sim.generate import generate
+        from lerobot_hep.envs.generate import generate
 
         generate("reach-v3", 1, "/nonexistent/x", suite="nope")
 

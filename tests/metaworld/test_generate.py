@@ -12,9 +12,9 @@ import pytest
 
 pytest.importorskip("metaworld")
 
+from lerobot_hep.envs.demos import run_expert_episode  # noqa: E402
+from lerobot_hep.envs.generate import generate  # noqa: E402
 from lerobot_hep.metaworld.env import HEPMetaWorldEnv  # noqa: E402
-from lerobot_hep.sim.demos import run_expert_episode  # noqa: E402
-from lerobot_hep.sim.generate import generate  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 N = 128
@@ -62,13 +62,14 @@ def test_dataset_round_trip(dataset, small_image):
         assert start == len(ds)
     finally:
         env.close()
-    with pytest.raises(ValueError, match="options of the 'sim' suite"):
+    with pytest.raises(ValueError, match="spawn_region is not an option of suite 'metaworld'"):
         generate("reach-v3", 1, dataset.parent / "bad", workers=1, suite="metaworld", spawn_region=(0, 0, 1, 1))
     with pytest.raises(ValueError, match="unknown task 'reach_target' for suite 'metaworld'"):
         generate("reach_target", 1, dataset.parent / "bad", workers=1, suite="metaworld")
     assert not (dataset.parent / "bad").exists()
 
 
+@pytest.mark.slow
 def test_lerobot_train_and_eval_hep_metaworld_preset(dataset, tmp_path, small_image):
     """Two steps of ``lerobot-train --config_path=configs/hep_metaworld_cpu.json`` (xyz_gripper, Meta-World box),
     then ``lerobot-eval --env.type=hep_metaworld`` of the checkpoint (a 4-step episode)."""

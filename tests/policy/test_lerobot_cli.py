@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 from .synthetic_data import make_dataset
@@ -31,6 +32,7 @@ def tiny_dataset_and_config(tmp_path: Path, **policy_overrides) -> tuple[Path, P
     return root, config
 
 
+@pytest.mark.slow
 def test_train_checkpoint_and_resume(tmp_path):
     root, config = tiny_dataset_and_config(tmp_path)
     out = tmp_path / "run"
@@ -51,6 +53,7 @@ def test_train_checkpoint_and_resume(tmp_path):
     assert steps["step"] == 4
 
 
+@pytest.mark.slow
 def test_two_process_training_through_accelerate(tmp_path):
     """LeRobot's multi-GPU path (`accelerate launch --multi_gpu lerobot-train`) with two CPU processes (gloo):
     DDP wraps HEP, each rank draws its own shard, rank 0 writes a checkpoint that loads back."""

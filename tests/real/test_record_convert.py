@@ -92,6 +92,7 @@ def test_convert_to_point_clouds_matches_the_sim(recorded, tmp_path):
                                    "--robot.sim_fault=connection_lost --robot.sim_fault_after=17",
                                    "--robot.sim_fault=protective_stop --robot.sim_fault_after=17",
                                    "--robot.sim_fault=stale_camera --robot.sim_fault_after=17"])
+@pytest.mark.slow
 def test_fault_mid_episode_keeps_saved_episodes(tmp_path, fault):
     root = tmp_path / "ds"
     age = ["--robot.max_frame_age_s=0.2"] if "stale" in fault else []
@@ -109,6 +110,7 @@ def test_fault_mid_episode_keeps_saved_episodes(tmp_path, fault):
     assert ds[len(ds) - 1]["observation.images.front"].shape == (3, 48, 64)
 
 
+@pytest.mark.slow
 def test_train_two_steps_and_roll_out(recorded, tmp_path):
     """record -> convert -> lerobot-train --policy.type=hep (2 steps) -> rollout on the sim ur5e."""
     import json

@@ -7,9 +7,9 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from lerobot_hep.sim.demos import run_expert_episode  # noqa: E402
+from lerobot_hep.envs.demos import run_expert_episode  # noqa: E402
+from lerobot_hep.envs.generate import generate  # noqa: E402
 from lerobot_hep.sim.env import HEPSimEnv  # noqa: E402
-from lerobot_hep.sim.generate import generate  # noqa: E402
 
 
 def test_dataset_round_trip(tmp_path, small_image):

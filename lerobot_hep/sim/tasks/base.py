@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from lerobot_hep.envs.headless_mujoco import mujoco
 from lerobot_hep.sim import constants as C
-from lerobot_hep.sim._mujoco import mujoco
 from lerobot_hep.sim.expert import WaypointExpert
 from lerobot_hep.sim.transforms import wrap_angle, yaw_of
 

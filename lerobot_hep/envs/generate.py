@@ -1,10 +1,11 @@
 """Write scripted-expert demonstrations of one task to a LeRobotDataset v3.
 
-    python -m lerobot_hep.sim.generate --task pick_lift --episodes 20 --root data/pick_lift [--workers 2]
-    python -m lerobot_hep.sim.generate --suite metaworld --task reach-v3 --episodes 20 --root data/mw_reach
+    python -m lerobot_hep.envs.generate --task pick_lift --episodes 20 --root data/pick_lift [--workers 2]
+    python -m lerobot_hep.envs.generate --suite metaworld --task reach-v3 --episodes 20 --root data/mw_reach
 
-``--suite`` picks the env: ``sim`` (default, the MuJoCo UR5e suite, :class:`lerobot_hep.sim.env.HEPSimEnv`) or
-``metaworld`` (:class:`lerobot_hep.metaworld.env.HEPMetaWorldEnv`, Meta-World's scripted policies).
+``--suite`` picks a registered suite (:mod:`lerobot_hep.envs.suites`): ``sim`` (default, the MuJoCo UR5e suite,
+:class:`lerobot_hep.sim.env.HEPSimEnv`) or ``metaworld`` (:class:`lerobot_hep.metaworld.env.HEPMetaWorldEnv`,
+Meta-World's scripted policies); each env's own expert records the demos.
 Features: ``observation.point_cloud`` (N, 6) float32, ``observation.state`` (D,) and ``action`` (D,) float32 (the
 env's layout: pose10, D = 10, in the UR5e suite; ``[x, y, z, gripper]``, D = 4, in Meta-World),
 ``observation.images.<cam>`` (H, W, 3) video, ``episode_seed`` (1,) int64 (``env.reset(seed=...)``
@@ -36,28 +37,11 @@ from pathlib import Path
 import numpy as np
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from lerobot_hep.metaworld import constants as MW
-from lerobot_hep.pointcloud import OBS_POINT_CLOUD, camera_names
-from lerobot_hep.sim.constants import DEFAULT_IMAGE_SIZE
-from lerobot_hep.sim.registration import TASK_NAMES
+from lerobot_hep.envs.demos import run_expert_episode
+from lerobot_hep.envs.suites import SUITES, get_suite
+from lerobot_hep.pointcloud import DEFAULT_IMAGE_SIZE, OBS_POINT_CLOUD, camera_names
 
 _ENV = None  # one env per worker process
-
-# suite -> (env class "module:Class", task names, default point-cloud cameras, default video cameras, repo prefix).
-# The env class provides STATE_NAMES, ACTION_NAMES, ROBOT_TYPE, metadata["render_fps"] and describe(task).
-SUITES = {
-    "sim": ("lerobot_hep.sim.env:HEPSimEnv", TASK_NAMES, "front,left,right", "front", "hep_sim"),
-    "metaworld": ("lerobot_hep.metaworld.env:HEPMetaWorldEnv", MW.TASK_NAMES, ",".join(MW.CAMERAS),
-                  ",".join(MW.PIXEL_CAMERAS), "hep_metaworld"),
-}
-
-
-def env_class(suite: str):
-    """The env class of ``suite`` (imports it, and so mujoco)."""
-    import importlib
-
-    module, name = SUITES[suite][0].split(":")
-    return getattr(importlib.import_module(module), name)
 
 
 def dataset_features(num_points: int, image_size: tuple[int, int], video_cameras, state_names=None,
@@ -88,12 +72,10 @@ def _init_worker(env_kwargs: dict, ignore_sigint: bool = False, suite: str = "si
 
     torch.set_num_threads(1)  # workers share the cores; intra-op threads only add contention here
     global _ENV
-    _ENV = env_class(suite)(**env_kwargs)
+    _ENV = get_suite(suite).env_class()(**env_kwargs)
 
 
 def _simulate(seed: int):
-    from lerobot_hep.sim.demos import run_expert_episode
-
     return run_expert_episode(_ENV, seed)
 
 
@@ -135,8 +117,8 @@ class GenerationOptions:
     num_points: int = 1024  # points per fused cloud
     seed: int = 0  # first seed tried
     image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE  # (H, W) of every camera
-    cameras: str | None = None  # comma-separated cameras fused into the cloud; None: the suite's
-    video_cameras: str | None = None  # comma-separated cameras stored as video; None: the suite's; "": none
+    cameras: str | None = None  # comma-separated cameras fused into the cloud; None: the env's CAMERAS
+    video_cameras: str | None = None  # comma-separated cameras stored as video; None: the env's PIXEL_CAMERAS; "": none
     depth_noise: bool = False  # D455-like depth noise and holes
     repo_id: str | None = None  # dataset repo id; None: local/<suite prefix>_<task>
     overwrite: bool = False  # replace an existing root
@@ -144,41 +126,45 @@ class GenerationOptions:
     progress: bool = True  # tqdm bar
     spawn_region: tuple[float, float, float, float] | None = None  # objects only in (x0, y0, x1, y1), UR5e suite
     object_yaw_range: tuple[float, float] | None = None  # objects' yaw range in degrees, UR5e suite
-    suite: str = "sim"  # "sim" (UR5e) or "metaworld"
+    suite: str = "sim"  # a registered suite: "sim" (UR5e) or "metaworld"
 
-    @property
-    def camera_list(self) -> list[str]:
-        return list(camera_names(SUITES[self.suite][2] if self.cameras is None else self.cameras))
-
-    @property
-    def video_camera_list(self) -> list[str]:
-        return list(camera_names(SUITES[self.suite][3] if self.video_cameras is None else self.video_cameras))
+    def env_kwargs(self, env_class) -> dict:
+        """Keyword arguments of ``env_class`` (the suite's env) for recording demos with these options."""
+        kwargs = dict(task=self.task, num_points=self.num_points, observation_height=self.image_size[0],
+                      observation_width=self.image_size[1], depth_noise=self.depth_noise, terminate_on_success=False,
+                      cameras=list(camera_names(env_class.CAMERAS if self.cameras is None else self.cameras)),
+                      pixel_cameras=list(camera_names(env_class.PIXEL_CAMERAS if self.video_cameras is None
+                                                      else self.video_cameras)))
+        restriction = {"spawn_region": self.spawn_region, "object_yaw_range": self.object_yaw_range}
+        for name, value in restriction.items():
+            if value is not None:
+                if name not in get_suite(self.suite).env_options:
+                    raise ValueError(f"{name} is not an option of suite {self.suite!r} (its env options: "
+                                     f"{list(get_suite(self.suite).env_options)})")
+                kwargs[name] = value
+        return kwargs
 
 
 def generate(task: str, episodes: int, root: str | Path, **options) -> Path:
     """Generate ``episodes`` successful demos into ``root``; returns the dataset root. See the module doc.
 
     ``options`` are :class:`GenerationOptions` fields. ``cameras`` / ``video_cameras`` (comma-separated) default
-    to the suite's (``SUITES``). ``spawn_region`` / ``object_yaw_range`` (degrees, UR5e suite only) restrict where
-    objects are placed (``HEPSimEnv``), for training on part of the task's range; they are recorded in
-    ``meta/hep_generation.json``."""
+    to the suite env's ``CAMERAS`` / ``PIXEL_CAMERAS``. ``spawn_region`` / ``object_yaw_range`` (degrees; options
+    of the UR5e suite's env) restrict where objects are placed, for training on part of the task's range; they are
+    recorded in ``meta/hep_generation.json``."""
     opts = GenerationOptions(task, episodes, **options)
-    if opts.suite not in SUITES:
-        raise ValueError(f"unknown suite {opts.suite!r}; available: {list(SUITES)}")
-    if task not in SUITES[opts.suite][1]:
-        raise ValueError(f"unknown task {task!r} for suite {opts.suite!r}; available: {list(SUITES[opts.suite][1])}")
-    if opts.suite == "sim":
-        from lerobot_hep.sim.tasks import make_task
-
-        make_task(task, opts.spawn_region, opts.object_yaw_range)  # a bad restriction fails here, not in a worker
-    elif opts.spawn_region is not None or opts.object_yaw_range is not None:
-        raise ValueError(f"spawn_region / object_yaw_range are options of the 'sim' suite, not of {opts.suite!r}")
+    suite = get_suite(opts.suite)
+    if task not in suite.tasks:
+        raise ValueError(f"unknown task {task!r} for suite {opts.suite!r}; available: {list(suite.tasks)}")
+    env_class = suite.env_class()
+    env_kwargs = opts.env_kwargs(env_class)
+    env_class(**env_kwargs).close()  # a bad option (camera, restriction, ...) fails here, not in a worker
     root = Path(root).expanduser().resolve()
     partial = root.with_name(root.name + ".partial")
     lock = root.with_name(root.name + ".lock")
     _acquire(lock)
     try:
-        return _generate(opts, root, partial)
+        return _generate(opts, env_class, env_kwargs, root, partial)
     finally:
         lock.unlink(missing_ok=True)
 
@@ -197,7 +183,7 @@ def _acquire(lock: Path) -> None:
     lock.write_text(str(os.getpid()))
 
 
-def _generate(opts: GenerationOptions, root: Path, partial: Path) -> Path:
+def _generate(opts: GenerationOptions, cls: type, env_kwargs: dict, root: Path, partial: Path) -> Path:
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm import tqdm
@@ -213,14 +199,8 @@ def _generate(opts: GenerationOptions, root: Path, partial: Path) -> Path:
         shutil.rmtree(partial)
     partial.parent.mkdir(parents=True, exist_ok=True)
 
-    cams, vcams = opts.camera_list, opts.video_camera_list
-    env_kwargs = dict(task=task, num_points=opts.num_points, observation_height=opts.image_size[0],
-                      observation_width=opts.image_size[1], cameras=cams, pixel_cameras=vcams,
-                      depth_noise=opts.depth_noise, terminate_on_success=False)
-    if suite == "sim":
-        env_kwargs.update(spawn_region=opts.spawn_region, object_yaw_range=opts.object_yaw_range)
-    cls = env_class(suite)
-    ds = LeRobotDataset.create(repo_id=opts.repo_id or f"local/{SUITES[suite][4]}_{task}",
+    cams, vcams = env_kwargs["cameras"], env_kwargs["pixel_cameras"]
+    ds = LeRobotDataset.create(repo_id=opts.repo_id or f"local/{get_suite(suite).env_type}_{task}",
                                fps=cls.metadata["render_fps"],
                                features=dataset_features(opts.num_points, opts.image_size, vcams, cls.STATE_NAMES,
                                                          cls.ACTION_NAMES),
@@ -292,7 +272,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--suite", default="sim", choices=list(SUITES),
                    help="sim: the MuJoCo UR5e suite; metaworld: Meta-World V3 (the metaworld extra)")
-    p.add_argument("--task", required=True, help=f"sim: {', '.join(TASK_NAMES)}; metaworld: {', '.join(MW.TASK_NAMES)}")
+    p.add_argument("--task", required=True,
+                   help="; ".join(f"{name}: {', '.join(s.tasks)}" for name, s in SUITES.items()))
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--root", required=True, help="output dataset directory")
     p.add_argument("--workers", type=int, default=2, help="simulation processes (<=1: inline)")
@@ -300,10 +281,9 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=0, help="first seed tried")
     p.add_argument("--image-height", type=int, default=DEFAULT_IMAGE_SIZE[0])
     p.add_argument("--image-width", type=int, default=DEFAULT_IMAGE_SIZE[1])
-    p.add_argument("--cameras", default=None, help="cameras fused into the point cloud (sim default: front,left,"
-                   f"right; metaworld: {','.join(MW.CAMERAS)})")
-    p.add_argument("--video-cameras", default=None, help="cameras stored as observation.images.<cam> (sim "
-                   f"default: front; metaworld: {','.join(MW.PIXEL_CAMERAS)}; empty string: none)")
+    p.add_argument("--cameras", default=None, help="cameras fused into the point cloud (default: the env's)")
+    p.add_argument("--video-cameras", default=None,
+                   help="cameras stored as observation.images.<cam> (default: the env's; empty string: none)")
     p.add_argument("--depth-noise", action="store_true", help="D455-like depth noise and holes")
     p.add_argument("--repo-id", default=None)
     p.add_argument("--overwrite", action="store_true")
@@ -313,8 +293,8 @@ def main(argv=None) -> None:
     p.add_argument("--object-yaw-range", type=_floats(2), default=None, metavar="LO,HI",
                    help="objects' yaw in degrees, e.g. -45,45; default: the full circle")
     a = p.parse_args(argv)
-    if a.task not in SUITES[a.suite][1]:
-        p.error(f"unknown task {a.task!r} for --suite {a.suite}; choose from {', '.join(SUITES[a.suite][1])}")
+    if a.task not in SUITES[a.suite].tasks:
+        p.error(f"unknown task {a.task!r} for --suite {a.suite}; choose from {', '.join(SUITES[a.suite].tasks)}")
     try:
         root = generate(a.task, a.episodes, a.root, workers=a.workers, num_points=a.num_points, seed=a.seed,
                         image_size=(a.image_height, a.image_width), cameras=a.cameras,
