@@ -1,15 +1,18 @@
 """MuJoCo stand-ins behind the device boundaries, all looking at one shared :class:`SimWorld` (one UR5eScene).
 
-Only ``UR5eScene``'s public API is used. Commands are collected (arm target + gripper) and the physics advances one
-control period the next time anything reads the world, so the robot code is the same for hardware (which runs in
-real time between commands) and for the sim. Faults can be injected to test the safety layer.
+Only ``UR5eScene``'s public API and its task hooks are used (:class:`HeldBoard`, the calibration board in the
+gripper, is a scene add-on through those hooks). Commands are collected (arm target + gripper) and the physics
+advances one control period the next time anything reads the world, so the robot code is the same for hardware
+(which runs in real time between commands) and for the sim. Faults can be injected to test the safety layer.
 mujoco is imported only when the world is first used.
 """
 
 from __future__ import annotations
 
 import math
+import tempfile
 import time
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,7 +30,81 @@ from .devices import (
 from .errors import ConnectionLostError, TeleopDisconnectedError
 
 if TYPE_CHECKING:
+    from .board import CharucoBoardSpec
     from .calibration import Calibration
+
+_HALF = math.sqrt(0.5)
+# The simulated board mount, board frame -> TCP frame: board centre 10 cm ahead of the TCP along tool x and 6 cm
+# beyond it along tool z, board x = -tool y. With the tool pointing down (the scene's home pose) that puts the
+# board in front of the fingers, its printed face tilted 45 degrees up towards +x (the front camera); yawing the
+# tool by +-90 degrees turns it towards the left / right camera.
+SIM_TCP_T_BOARD = np.array([[0.0, _HALF, -_HALF, 0.10],
+                            [-1.0, 0.0, 0.0, 0.0],
+                            [0.0, _HALF, _HALF, 0.06],
+                            [0.0, 0.0, 0.0, 1.0]])
+# The board's MuJoCo body frame -> board frame (its own inverse): the texture lies on the body's +z face, its rows
+# (board y) along body -y.
+_BOARD_T_BODY = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+class HeldBoard:
+    """A ChArUco board rigidly held by the gripper, added to a ``UR5eScene`` through the task hooks
+    (``objects_xml``, ``extra_xml``, ``reset``, ``after_step``): a mocap body without collisions, textured with the
+    board image (a temporary PNG that MuJoCo reads when the scene is compiled), placed at
+    ``base_T_tcp @ tcp_T_board`` after every control step.
+
+    ``tcp_T_board`` (4, 4): board frame (``lerobot_hep.real.board``) -> TCP frame. ``pixels_per_square``: texture
+    resolution. The texture has a white margin of half a square around the chessboard, like a print, and a grey
+    backing plate behind it.
+    """
+
+    body = "calibration_board"
+    thickness_m = 0.002  # of the printed sheet and of its backing plate
+
+    def __init__(self, board: CharucoBoardSpec, tcp_T_board=SIM_TCP_T_BOARD, pixels_per_square: int = 64):  # noqa: N803
+        import cv2
+
+        from .calibration import validate_transform
+
+        self.board = board
+        self.tcp_T_board = validate_transform(tcp_T_board, "tcp_T_board")
+        self._texture_dir = tempfile.TemporaryDirectory(prefix="hep_board_")  # removed with this object
+        texture = Path(self._texture_dir.name) / "board.png"
+        margin_px = pixels_per_square // 2
+        cv2.imwrite(str(texture), cv2.cvtColor(board.image(pixels_per_square, margin_px), cv2.COLOR_GRAY2BGR))
+        width, height = board.size_m
+        margin_m = board.square_length_m * margin_px / pixels_per_square
+        half = (width / 2 + margin_m, height / 2 + margin_m, self.thickness_m / 2)
+        self.objects_xml = (  # the printed sheet, and a grey backing plate that hides its mirrored back face
+            f'<body name="{self.body}" mocap="true">'
+            f'<geom name="{self.body}" type="box" size="{half[0]} {half[1]} {half[2]}" pos="0 0 {-half[2]}" '
+            f'material="{self.body}" contype="0" conaffinity="0"/>'
+            f'<geom name="{self.body}_backing" type="box" size="{half[0]} {half[1]} {half[2]}" '
+            f'pos="0 0 {-3 * half[2]}" rgba="0.5 0.5 0.5 1" contype="0" conaffinity="0"/></body>')
+        self.extra_xml = (
+            f'<asset><texture name="{self.body}" type="2d" file="{texture}"/>'
+            f'<material name="{self.body}" texture="{self.body}" texuniform="false" texrepeat="1 1" '
+            'specular="0" shininess="0"/></asset>')
+
+    def base_T_board(self, scene) -> np.ndarray:  # noqa: N802
+        """(4, 4) board frame -> base frame in the scene's current state."""
+        pos, rot = scene.ee_pose()
+        base_t_tcp = np.eye(4)
+        base_t_tcp[:3, :3], base_t_tcp[:3, 3] = rot, pos
+        return base_t_tcp @ self.tcp_T_board
+
+    def reset(self, scene, rng: np.random.Generator) -> None:
+        """Nothing to randomize (the scene calls ``after_step`` at the end of its reset, which places the board)."""
+
+    def after_step(self, scene) -> None:
+        """Move the board to the TCP and recompute the scene's kinematics, so the next render shows it there."""
+        from lerobot_hep.envs.headless_mujoco import mujoco  # already imported by the scene
+
+        base_t_body = self.base_T_board(scene) @ _BOARD_T_BODY
+        mocap = scene.model.body(self.body).mocapid[0]
+        scene.data.mocap_pos[mocap] = base_t_body[:3, 3]
+        mujoco.mju_mat2Quat(scene.data.mocap_quat[mocap], base_t_body[:3, :3].ravel())
+        mujoco.mj_forward(scene.model, scene.data)
 
 
 class SimWorld:
@@ -40,6 +117,7 @@ class SimWorld:
         self.seed = seed
         self.depth_noise = depth_noise
         self._scene = None
+        self._held_board: HeldBoard | None = None
         self._pending_arm: tuple[np.ndarray, np.ndarray] | None = None
         self._pending_gripper: float | None = None
         self.steps = 0
@@ -54,11 +132,22 @@ class SimWorld:
             from lerobot_hep.sim.scene import UR5eScene
             from lerobot_hep.sim.tasks import make_task
 
-            self._scene = UR5eScene(make_task(self.task_name) if self.task_name else None, self.image_size)
+            task = self._held_board or (make_task(self.task_name) if self.task_name else None)
+            self._scene = UR5eScene(task, self.image_size)
             self._scene.reset(self.seed)
             self._hold_target = self._scene.ee_pose()
             self._gripper_target = 0.0
         return self._scene
+
+    def hold_board(self, board: CharucoBoardSpec, tcp_T_board=SIM_TCP_T_BOARD) -> HeldBoard:  # noqa: N803
+        """Put ``board`` in the gripper at ``tcp_T_board`` (4, 4, board frame -> TCP frame), as for a camera
+        calibration. Only in the bare scene (``task=""``) and before the scene is built (before ``connect``)."""
+        if self.task_name:
+            raise ValueError(f"hold_board needs the bare scene (task=''), not task {self.task_name!r}")
+        if self._scene is not None:
+            raise RuntimeError("hold_board must be called before the scene is built (before the robot connects)")
+        self._held_board = HeldBoard(board, tcp_T_board)
+        return self._held_board
 
     def reset(self, seed: int | None = None) -> None:
         self.scene.reset(self.seed if seed is None else seed)
