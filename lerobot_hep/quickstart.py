@@ -72,12 +72,15 @@ def main(argv: list[str] | None = None) -> None:
                                eval_dir))
     overall = json.loads(info_file.read_text())["overall"]
 
-    # 4. A plot of the training curves and a rerun recording of one rollout with the keypose heatmaps.
+    # 4. A plot of the training curves and a rerun recording of one rollout with the keypose heatmaps (the recording
+    # is kept on a rerun: it shows the same checkpoint).
     from lerobot_hep.viz.plots import plot_training_curves
 
     plot_training_curves(log, out / "training_curves.png")
-    run_stage([sys.executable, "-m", "lerobot_hep.viz.visualize", "--task", args.task, "--seed", str(args.seed),
-          "--policy", str(checkpoint), "--save", str(out / "rollout.rrd")])
+    recording = out / "rollout.rrd"
+    if not recording.exists():
+        run_stage([sys.executable, "-m", "lerobot_hep.viz.visualize", "--task", args.task, "--seed", str(args.seed),
+                   "--policy", str(checkpoint), "--save", str(recording)])
 
     n = overall["n_episodes"]
     success = overall["pc_success"]

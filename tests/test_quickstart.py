@@ -24,7 +24,8 @@ def test_quickstart_runs_every_stage_and_resumes(tmp_path):
     for name in ("training_curves.png", "rollout.rrd"):
         assert (out / name).stat().st_size > 1000, name
     assert json.loads((out / "train/checkpoints/last/training_state/training_step.json").read_text())["step"] == 4
-    # A rerun finds every stage done and only redraws the outputs.
+    # A rerun finds every stage done and only redraws the training curves.
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "lerobot-train" not in again.stdout and "lerobot_hep.envs.generate" not in again.stdout
+    assert "lerobot-eval" not in again.stdout and "lerobot_hep.viz.visualize" not in again.stdout
