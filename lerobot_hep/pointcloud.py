@@ -14,10 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from lerobot.utils.constants import OBS_IMAGES
 from torch import Tensor
 
 __all__ = [
     "DEFAULT_IMAGE_SIZE",
+    "METRES_PER_DEPTH_UNIT",
     "OBS_POINT_CLOUD",
     "UR5E_WORKSPACE_MAX",
     "UR5E_WORKSPACE_MIN",
@@ -32,10 +34,14 @@ __all__ = [
     "mujoco_camera_intrinsics",
     "mujoco_camera_to_world",
     "project_points",
+    "rgbd_camera_names",
+    "rgbd_image_keys",
     "sample_points",
 ]
 
 OBS_POINT_CLOUD = "observation.point_cloud"  # the LeRobot feature / batch key of a cloud (next to OBS_STATE)
+METRES_PER_DEPTH_UNIT = {"m": 1.0, "mm": 1e-3}  # the units LeRobot decodes depth in (--dataset.depth_output_unit)
+DEPTH_SUFFIX = "_depth"  # camera <name>'s depth is the image feature <name>_depth (the ur5e robot's convention)
 DEFAULT_IMAGE_SIZE = (120, 160)  # (H, W) of the simulated RGB-D cameras, unless a suite sets its own
 # The UR5e tabletop workspace (robot-base frame, metres; table top at z = 0): HEPConfig's default voxel grid, the
 # simulated suite's crop box and the real robot's default crop box. x and y extents are equal (rotations about z).
@@ -114,6 +120,19 @@ def check_point_cloud_feature(input_features: Mapping, policy: str) -> None:
         )
     if len(cloud.shape) != 2 or cloud.shape[1] != 6:
         raise ValueError(f"'{OBS_POINT_CLOUD}' must have shape (N, 6) [xyz, rgb], got {tuple(cloud.shape)}")
+
+
+def rgbd_image_keys(camera: str) -> tuple[str, str]:
+    """The feature keys ``(observation.images.<camera>, observation.images.<camera>_depth)`` of an RGB-D camera."""
+    return f"{OBS_IMAGES}.{camera}", f"{OBS_IMAGES}.{camera}{DEPTH_SUFFIX}"
+
+
+def rgbd_camera_names(keys: Iterable[str]) -> list[str]:
+    """Names of the cameras with both an RGB and a depth image among ``keys`` (feature or batch keys), in order."""
+    keys = list(keys)
+    prefix = f"{OBS_IMAGES}."
+    names = [k[len(prefix):] for k in keys if k.startswith(prefix) and not k.endswith(DEPTH_SUFFIX)]
+    return [n for n in names if rgbd_image_keys(n)[1] in keys]
 
 
 def crop_to_workspace(points: Tensor, bounds_min, bounds_max) -> Tensor:

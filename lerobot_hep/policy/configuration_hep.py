@@ -17,12 +17,22 @@ quickstart.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
-from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from ..pointcloud import UR5E_WORKSPACE_MAX, UR5E_WORKSPACE_MIN, check_point_cloud_feature, check_workspace_box
+from ..pointcloud import (
+    METRES_PER_DEPTH_UNIT,
+    OBS_POINT_CLOUD,
+    UR5E_WORKSPACE_MAX,
+    UR5E_WORKSPACE_MIN,
+    check_point_cloud_feature,
+    check_workspace_box,
+    rgbd_camera_names,
+    rgbd_image_keys,
+)
 from .geometry import POSE_LAYOUTS, PoseLayout
 from .keyframes import KeyframeRule
 
@@ -61,7 +71,9 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
 
     Inputs: ``observation.point_cloud`` ``(N, 6)`` (xyz in metres in the robot-base frame, rgb in [0, 1]) and
     ``observation.state`` (current end-effector pose in ``action_layout``); output ``action`` (absolute target
-    pose, same layout). See ``geometry.py`` for the exact layouts.
+    pose, same layout). See ``geometry.py`` for the exact layouts. A dataset of RGB-D images instead of clouds
+    trains with ``point_cloud_calibration_path``: the preprocessor fuses the clouds
+    (:meth:`set_dataset_feature_metadata`).
     """
 
     # --- Control -------------------------------------------------------------------------------------------------
@@ -76,6 +88,8 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     num_points: int = 4096  # points sampled from the cropped cloud per observation
     workspace_min: tuple[float, float, float] = UR5E_WORKSPACE_MIN  # lower corner of the high-level grid
     workspace_max: tuple[float, float, float] = UR5E_WORKSPACE_MAX  # upper corner; x and y extents must be equal
+    point_cloud_calibration_path: str = ""  # camera extrinsics JSON: fuse clouds from RGB-D images ("": has clouds)
+    point_cloud_depth_unit: str = "mm"  # depth unit of those images: lerobot-train's --dataset.depth_output_unit
 
     # --- High level: stacked voxels -> equivariant 3-D U-Net -> keypose heatmap --------------------------------------
     grid_size: int = 64  # voxels per axis of the workspace grid
@@ -162,6 +176,11 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
         if self.n_state_history < 1:
             raise ValueError(f"n_state_history must be >= 1, got {self.n_state_history}")
         check_workspace_box(self.workspace_min, self.workspace_max)
+        if self.point_cloud_depth_unit not in METRES_PER_DEPTH_UNIT:
+            raise ValueError(
+                f"point_cloud_depth_unit must be one of {sorted(METRES_PER_DEPTH_UNIT)}, "
+                f"got {self.point_cloud_depth_unit!r}"
+            )
         lo, hi = self.workspace_min, self.workspace_max
         if abs((hi[0] - lo[0]) - (hi[1] - lo[1])) > 1e-9:
             raise ValueError(
@@ -229,6 +248,44 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     @property
     def reward_delta_indices(self) -> None:
         return None
+
+    def set_dataset_feature_metadata(self, dataset_features: dict[str, dict]) -> None:
+        """Fit the inputs to a dataset of RGB-D frames (LeRobot's ``make_policy`` calls this with the dataset's
+        features after filling ``input_features`` from them).
+
+        With ``point_cloud_calibration_path`` the RGB + depth image inputs of the dataset's cameras are replaced by
+        ``observation.point_cloud`` ``(num_points, 6)``, which the preprocessor fuses from them (so the config is the
+        one a converted dataset gives). Raises ``ValueError`` when the dataset has RGB-D cameras but neither point
+        clouds nor a calibration path, has point clouds and a calibration path, or has no RGB-D camera to fuse, and
+        ``FileNotFoundError`` for a calibration path that is not a file.
+        """
+        has_clouds = OBS_POINT_CLOUD in dataset_features
+        cameras = rgbd_camera_names(dataset_features)
+        path = self.point_cloud_calibration_path
+        if not path:
+            if cameras and not has_clouds and OBS_POINT_CLOUD not in self.input_features:
+                raise ValueError(
+                    f"the dataset has no '{OBS_POINT_CLOUD}' but RGB-D cameras {cameras}: set "
+                    "--policy.point_cloud_calibration_path=<camera extrinsics JSON> to fuse the clouds while training, "
+                    "or convert the dataset first (python -m lerobot_hep.real.to_point_cloud)"
+                )
+            return
+        if has_clouds:
+            raise ValueError(
+                f"the dataset already has '{OBS_POINT_CLOUD}': leave point_cloud_calibration_path empty "
+                f"(it is {path!r}) to train on its clouds"
+            )
+        if not cameras:
+            raise ValueError(
+                f"point_cloud_calibration_path is set but the dataset has no RGB + depth camera pair "
+                f"(observation.images.<name> and observation.images.<name>_depth; features: {sorted(dataset_features)})"
+            )
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"point_cloud_calibration_path {path!r} is not a file")
+        for name in cameras:
+            for key in rgbd_image_keys(name):
+                self.input_features.pop(key, None)
+        self.input_features[OBS_POINT_CLOUD] = PolicyFeature(FeatureType.STATE, (self.num_points, 6))
 
     def validate_features(self) -> None:
         """Check the three features HEP needs, naming the one that is missing or ill-shaped."""

@@ -1,7 +1,11 @@
 """Pre- and post-processing pipelines of HEP (``make_hep_pre_post_processors``, found by LeRobot's factory).
 
-Input:  rename -> add batch dim -> point-cloud step (validate, crop to the workspace, fixed size) -> device
-        -> normalize.  Output: unnormalize -> cpu.
+Input:  rename -> add batch dim -> [RGB-D fusion] -> point-cloud step (validate, crop to the workspace, fixed size)
+        -> device -> normalize.  Output: unnormalize -> cpu.
+The RGB-D fusion step (``hep_rgbd_point_cloud_processor``) is there only with ``point_cloud_calibration_path``: it
+builds ``observation.point_cloud`` from a recording's colour and depth images. It reads the camera calibration, so
+it lives in ``lerobot_hep.real`` (``point_cloud_step.py``), which registers it; this module finds it by name and
+never imports the robot package.
 The standard steps keep their registry names (``rename_observations_processor``, ``device_processor``,
 ``normalizer_processor``, ``unnormalizer_processor``) so lerobot-eval and fine-tuning overrides find them.
 
@@ -22,6 +26,7 @@ from lerobot.processor import (
     ObservationProcessorStep,
     PolicyAction,
     PolicyProcessorPipeline,
+    ProcessorStep,
     ProcessorStepRegistry,
     make_default_policy_processor_steps,
     make_policy_processor_pipelines,
@@ -30,6 +35,8 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 
 from ..pointcloud import OBS_POINT_CLOUD, crop_to_workspace, sample_points
 from .configuration_hep import HEPConfig
+
+RGBD_POINT_CLOUD_STEP = "hep_rgbd_point_cloud_processor"  # registry name of lerobot_hep.real's RGB-D fusion step
 
 
 @ProcessorStepRegistry.register(name="hep_point_cloud_processor")
@@ -123,22 +130,34 @@ def make_hep_pre_post_processors(
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
     """Build HEP's pipelines (see the module docstring for the step order and the normalization)."""
-    return point_cloud_policy_pipelines(config, equivariant_normalization_stats(dataset_stats, config))
+    rgbd_fusion = None
+    if config.point_cloud_calibration_path:
+        rgbd_fusion = ProcessorStepRegistry.get(RGBD_POINT_CLOUD_STEP)(
+            calibration_path=config.point_cloud_calibration_path,
+            workspace_min=tuple(config.workspace_min),
+            workspace_max=tuple(config.workspace_max),
+            num_points=config.num_points,
+            depth_unit=config.point_cloud_depth_unit,
+        )
+    return point_cloud_policy_pipelines(config, equivariant_normalization_stats(dataset_stats, config), rgbd_fusion)
 
 
-def point_cloud_policy_pipelines(config, stats: dict | None) -> tuple[
+def point_cloud_policy_pipelines(config, stats: dict | None, rgbd_fusion: ProcessorStep | None = None) -> tuple[
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
     """LeRobot's default steps around :class:`HEPPointCloudProcessorStep` (crop + resample to ``config.num_points``
-    in ``config``'s workspace box), normalizing with ``stats``; shared by every point-cloud policy of this plugin."""
+    in ``config``'s workspace box), normalizing with ``stats``; shared by every point-cloud policy of this plugin.
+    ``rgbd_fusion``, when given, runs just before it and builds the cloud from RGB-D images."""
     steps = make_default_policy_processor_steps(config, stats)
     point_cloud = HEPPointCloudProcessorStep(
         workspace_min=tuple(config.workspace_min),
         workspace_max=tuple(config.workspace_max),
         num_points=config.num_points,
     )
+    fusion = [rgbd_fusion] if rgbd_fusion is not None else []
     return make_policy_processor_pipelines(
-        input_steps=[steps.rename_observations, steps.add_batch_dim, point_cloud, steps.to_device, steps.normalize],
+        input_steps=[steps.rename_observations, steps.add_batch_dim, *fusion, point_cloud, steps.to_device,
+                     steps.normalize],
         output_steps=[steps.unnormalize, steps.to_cpu],
     )

@@ -127,3 +127,74 @@ def test_supported_normalization_survives_a_save_and_load(tmp_path):
     loaded = PreTrainedConfig.from_pretrained(tmp_path)
     assert loaded.normalization_mapping == SUPPORTED_NORMALIZATION
     assert all(isinstance(v, NormalizationMode) for v in loaded.normalization_mapping.values())
+
+
+def recording_features(cameras=("front", "left"), with_clouds=False):
+    """Dataset features of a ur5e RGB-D recording (lerobot-record), optionally with converted clouds."""
+    feats = {"observation.state": {"dtype": "float32", "shape": (10,), "names": None},
+             "action": {"dtype": "float32", "shape": (10,), "names": None}}
+    for name in cameras:
+        feats[f"observation.images.{name}"] = {"dtype": "video", "shape": (48, 64, 3),
+                                               "names": ["height", "width", "channels"]}
+        feats[f"observation.images.{name}_depth"] = {"dtype": "video", "shape": (48, 64, 1),
+                                                     "names": ["height", "width", "channels"]}
+    if with_clouds:
+        feats["observation.point_cloud"] = {"dtype": "float32", "shape": (64, 6), "names": None}
+    return feats
+
+
+def config_for(dataset_features, **kw):
+    """What LeRobot's make_policy does with a dataset: inputs from its features, then the config's own hook."""
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    feats = dataset_to_policy_features(dataset_features)
+    c = HEPConfig(device="cpu", num_points=64, input_features={k: f for k, f in feats.items() if k != "action"},
+                  output_features={"action": feats["action"]}, **kw)
+    c.set_dataset_feature_metadata(dataset_features)
+    return c
+
+
+def test_an_rgbd_recording_trains_on_the_fused_cloud(tmp_path):
+    calib = tmp_path / "extrinsics.json"
+    calib.write_text("{}")  # the config only checks that the file exists; the step parses it at the first batch
+    c = config_for(recording_features(), point_cloud_calibration_path=str(calib))
+    assert c.input_features == features()  # what the converted dataset gives: cloud (64, 6) + state
+    c.validate_features()
+    pre, _ = make_hep_pre_post_processors(c)
+    names = [type(s).__name__ for s in pre.steps]
+    assert names == ["RenameObservationsProcessorStep", "AddBatchDimensionProcessorStep", "RGBDPointCloudProcessorStep",
+                     "HEPPointCloudProcessorStep", "DeviceProcessorStep", "NormalizerProcessorStep"]
+    fusion = pre.steps[2].get_config()
+    assert (fusion["calibration_path"], fusion["num_points"], fusion["depth_unit"]) == (str(calib), 64, "mm")
+    assert tuple(fusion["workspace_min"]) == WS_MIN and tuple(fusion["workspace_max"]) == WS_MAX
+    # without a calibration path the pipeline is the one checkpoints written before the fusion step have
+    plain = [type(s).__name__ for s in make_hep_pre_post_processors(config())[0].steps]
+    assert plain == [n for n in names if n != "RGBDPointCloudProcessorStep"]
+
+
+def test_rgbd_feature_inference_names_the_problem(tmp_path):
+    with pytest.raises(ValueError, match=r"no 'observation.point_cloud' but RGB-D cameras \['front', 'left'\]: set "
+                                         r"--policy.point_cloud_calibration_path"):
+        config_for(recording_features())
+    assert "observation.point_cloud" in config_for(recording_features(with_clouds=True)).input_features
+    calib = tmp_path / "extrinsics.json"
+    calib.write_text("{}")
+    with pytest.raises(ValueError, match="already has 'observation.point_cloud': leave point_cloud_calibration_path"):
+        config_for(recording_features(with_clouds=True), point_cloud_calibration_path=str(calib))
+    with pytest.raises(ValueError, match=r"no RGB \+ depth camera pair"):
+        config_for(recording_features(cameras=()), point_cloud_calibration_path=str(calib))
+    with pytest.raises(FileNotFoundError, match="missing.json' is not a file"):
+        config_for(recording_features(), point_cloud_calibration_path=str(tmp_path / "missing.json"))
+    with pytest.raises(ValueError, match="point_cloud_depth_unit must be one of"):
+        config(point_cloud_depth_unit="cm")
+
+
+def test_configs_saved_before_the_fusion_fields_load_with_their_defaults(tmp_path):
+    import json
+
+    config()._save_pretrained(tmp_path)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    del saved["point_cloud_calibration_path"], saved["point_cloud_depth_unit"]
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    loaded = PreTrainedConfig.from_pretrained(tmp_path)
+    assert (loaded.point_cloud_calibration_path, loaded.point_cloud_depth_unit) == ("", "mm")
