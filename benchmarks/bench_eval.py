@@ -18,6 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from learning_curve import parse_variant
 from lerobot_hep.commands import eval_command, run_stage
 from lerobot_hep.envs.suites import suite_of
 
@@ -33,11 +34,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--pairs", type=int, default=2)
     p.add_argument("--variant", required=True, metavar="NAME=FLAGS", help="lerobot-eval flags, space-separated")
     args = p.parse_args(argv)
-    name, _, flags = args.variant.partition("=")
-    if not (name and flags.split() and all(f.startswith("--") for f in flags.split())):
-        raise SystemExit(f"--variant wants NAME='--flag=value [--flag=value ...]', got {args.variant!r}")
+    name, flags = parse_variant(args.variant)
     env_type = args.env_type or suite_of(args.task).env_type
-    settings = {"as saved": (), name: tuple(flags.split())}
+    settings = {"as saved": (), name: flags}
     walls: dict[str, list[float]] = {k: [] for k in settings}
     success: dict[str, list[float]] = {k: [] for k in settings}
     with tempfile.TemporaryDirectory() as tmp:

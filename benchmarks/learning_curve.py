@@ -59,6 +59,14 @@ def checkout(out: Path, rev: str | None) -> tuple[Path, str]:
     return tree, sha
 
 
+def parse_variant(spec: str) -> tuple[str, tuple[str, ...]]:
+    """``NAME=--flag=value [--flag=value ...]`` -> ``(NAME, flags)``; SystemExit naming the expected form otherwise."""
+    name, sep, flags = spec.partition("=")
+    if not (sep and name and flags.split() and all(f.startswith("--") for f in flags.split())):
+        raise SystemExit(f"a variant is NAME='--flag=value [--flag=value ...]', got {spec!r}")
+    return name, tuple(flags.split())
+
+
 def train_rows(log: Path) -> list[dict]:
     """lerobot-train's metric rows with ``train_wall_s``: cumulative update + data time up to each logged step."""
     from lerobot_hep.viz.plots import parse_train_log
@@ -145,10 +153,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(str(e)) from None
     variants = {"": ()}
     for spec in args.eval_variant:
-        name, sep, flags = spec.partition("=")
-        if not (sep and name and flags.split() and all(f.startswith("--") for f in flags.split())):
-            raise SystemExit(f"--eval-variant wants NAME='--flag=value [--flag=value ...]', got {spec!r}")
-        variants["/" + name] = tuple(flags.split())
+        name, flags = parse_variant(spec)
+        variants["/" + name] = flags
     tree, rev = checkout(out, args.rev)
     method = args.label or args.method
     pythonpath = os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)

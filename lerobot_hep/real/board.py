@@ -14,6 +14,7 @@ from functools import cache, cached_property
 import cv2
 import numpy as np
 
+from .calibration import pose_matrix
 from .errors import CalibrationError
 
 
@@ -130,10 +131,7 @@ def detect_board(rgb: np.ndarray, intrinsics: np.ndarray, board: CharucoBoardSpe
     rvec, tvec = cv2.solvePnPRefineLM(object_points, image_points, k, None, rvec, tvec)
     projected, _ = cv2.projectPoints(object_points, rvec, tvec, k, None)
     error = float(np.sqrt(((projected.reshape(-1, 2) - image_points) ** 2).sum(1).mean()))
-    cam_t_board = np.eye(4)
-    cam_t_board[:3, :3] = cv2.Rodrigues(rvec)[0]
-    cam_t_board[:3, 3] = tvec.ravel()
-    return BoardDetection(cam_t_board, len(ids), error)
+    return BoardDetection(pose_matrix(tvec.ravel(), cv2.Rodrigues(rvec)[0]), len(ids), error)
 
 
 def write_board_png(board: CharucoBoardSpec, path, dpi: int = 300, margin_m: float = 0.01) -> tuple[float, float]:

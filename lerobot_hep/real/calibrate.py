@@ -53,6 +53,7 @@ from .calibration import (
     hand_eye_eye_to_hand,
     kabsch,
     marker_positions_in_base,
+    pose_matrix,
     save_calibration,
     validate_transform,
 )
@@ -126,11 +127,8 @@ def sim_samples(num_poses: int = 15, noise: float = 0.0, seed: int = 0, marker_o
             for _ in range(steps_per_pose):  # servo there at the safety-limited speed
                 robot.send_action(pose10_to_dict(to_pose10(pos, rot, 0.0)))
             robot.get_observation()
-            p, r = robot.arm.tcp_pose()
-            base_t_tcp = np.eye(4)
-            base_t_tcp[:3, :3], base_t_tcp[:3, 3] = r, p
-            tcp_t_marker = np.eye(4)
-            tcp_t_marker[:3, 3] = offset
+            base_t_tcp = pose_matrix(*robot.arm.tcp_pose())
+            tcp_t_marker = pose_matrix(offset, np.eye(3))
             for serial, cam in out["cameras"].items():
                 cam_t_marker = np.linalg.inv(truth[serial]) @ base_t_tcp @ tcp_t_marker
                 meas = cam_t_marker[:3, 3] + rng.normal(0.0, noise, 3)
@@ -143,13 +141,6 @@ def sim_samples(num_poses: int = 15, noise: float = 0.0, seed: int = 0, marker_o
 
 # ------------------------------------------------------------------------------------------------ collect
 METHODS = ("kabsch", "hand_eye")
-
-
-def pose_matrix(pos, rot) -> np.ndarray:
-    """(4, 4) rigid transform from a position (3,) and a rotation (3, 3)."""
-    t = np.eye(4)
-    t[:3, :3], t[:3, 3] = rot, pos
-    return t
 
 
 def sweep_poses(base_T_start, num_poses: int, workspace_min, workspace_max, radius_m: float = 0.08,  # noqa: N803

@@ -46,6 +46,13 @@ class CameraCalibration:
     meta: dict = field(default_factory=dict)
 
 
+def pose_matrix(pos, rot) -> np.ndarray:
+    """(4, 4) rigid transform from a position (3,) and a rotation (3, 3)."""
+    t = np.eye(4)
+    t[:3, :3], t[:3, 3] = rot, pos
+    return t
+
+
 def validate_transform(t, what: str = "cam_to_base", tol: float = 1e-4) -> np.ndarray:
     """(4, 4) rigid transform check (finite, last row 0 0 0 1, rotation orthonormal with det +1)."""
     t = np.asarray(t, dtype=np.float64)

@@ -88,10 +88,9 @@ class HeldBoard:
 
     def base_T_board(self, scene) -> np.ndarray:  # noqa: N802
         """(4, 4) board frame -> base frame in the scene's current state."""
-        pos, rot = scene.ee_pose()
-        base_t_tcp = np.eye(4)
-        base_t_tcp[:3, :3], base_t_tcp[:3, 3] = rot, pos
-        return base_t_tcp @ self.tcp_T_board
+        from .calibration import pose_matrix
+
+        return pose_matrix(*scene.ee_pose()) @ self.tcp_T_board
 
     def reset(self, scene, rng: np.random.Generator) -> None:
         """Nothing to randomize (the scene calls ``after_step`` at the end of its reset, which places the board)."""

@@ -8,9 +8,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from lerobot_hep.real.board import CharucoBoardSpec
-from lerobot_hep.real.calibrate import calibrate_from_images, pose_matrix, robot_config_from_flags, sweep_poses
+from lerobot_hep.real.calibrate import calibrate_from_images, robot_config_from_flags, sweep_poses
 from lerobot_hep.real.calibrate import main as calibrate_main
-from lerobot_hep.real.calibration import load_calibration
+from lerobot_hep.real.calibration import load_calibration, pose_matrix
 from lerobot_hep.real.config_ur5e import UR5eConfig
 from lerobot_hep.real.errors import CalibrationError
 from lerobot_hep.real.sim_backends import SIM_TCP_T_BOARD, SimWorld, ground_truth_calibration
