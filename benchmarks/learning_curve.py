@@ -6,8 +6,9 @@
     python benchmarks/learning_curve.py --task reach_target --demos 10 --steps 2000 --rev b401a25
     python benchmarks/learning_curve.py --report-only
 
-A curve is identified by ``(task, demos, method, seed, rev)``: ``--method`` is one of ``run_grid.py``'s HEP methods
-(``hep``, ``hep_no_stacked_voxel``, ...), ``--label`` names a variant made with extra ``--train-arg`` flags (e.g.
+A curve is identified by ``(task, demos, method, seed, rev)``: ``--method`` is one of ``run_grid.py``'s methods
+(``hep``, ``hep_no_stacked_voxel``, ..., ``dp3``, ``diffusion``), so baselines get curves too and can be compared at
+equal training time as well as at equal steps; ``--label`` names a variant made with extra ``--train-arg`` flags (e.g.
 ``--label lr1e-3 --train-arg=--policy.optimizer_lr=1e-3``), ``--rev`` runs training and evaluation on the code of
 that commit (checked out under ``<out>/worktrees/``, imported through ``PYTHONPATH``, with its own CPU preset).
 ``--eval-variant NAME=FLAGS`` (repeatable) also evaluates every checkpoint with the extra ``lerobot-eval`` flags
@@ -17,8 +18,9 @@ or ``--eval-variant "ddim10=--policy.noise_scheduler_type=DDIM --policy.num_infe
 
 Training saves a checkpoint every ``--eval-every`` steps; each is evaluated with ``--eval-episodes`` episodes on seeds
 from ``run_grid.EVAL_SEED0 + 1000 * seed`` (disjoint from the demos'). Every evaluated checkpoint appends one row
-``{task, method, demos, seed, rev, step, train_wall_s, eval_wall_s, success, ci_low, ci_high, episodes,
-keypose_error_m, loss_high, loss_low}`` to ``<out>/curves.jsonl``. ``train_wall_s`` is the training compute up to
+``{task, method, demos, seed, rev, step, train_steps, train_wall_s, eval_wall_s, success, ci_low, ci_high, episodes,
+loss, keypose_error_m, loss_high, loss_low}`` to ``<out>/curves.jsonl`` (``train_steps``: the schedule's length; HEP
+alone logs the last three). ``train_wall_s`` is the training compute up to
 that step (the sum of lerobot-train's per-step update and data-loading times, so a resumed run adds no start-up
 time); the losses and the keypose error are lerobot-train's window averages at that step. Resumable: an interrupted
 training run continues from its last checkpoint, and evaluated checkpoints are skipped. Afterwards
@@ -38,7 +40,7 @@ from pathlib import Path
 
 from lerobot_hep.commands import eval_command, resume_command, run_stage, train_command
 from lerobot_hep.envs.suites import suite_of
-from run_grid import EVAL_ARGS, EVAL_BATCH_SIZE, EVAL_SEED0, HEP_METHODS, demos_dataset, load_rows
+from run_grid import EVAL_ARGS, EVAL_BATCH_SIZE, EVAL_SEED0, METHODS, demos_dataset, load_rows, method_args
 
 REPO = Path(__file__).resolve().parents[1]
 KEY = ("task", "demos", "method", "seed", "rev", "step")
@@ -95,7 +97,7 @@ def train(tree: Path, args, data: Path, run_dir: Path, env: dict) -> None:
         (run_dir / "train.log").unlink(missing_ok=True)
         # that revision's preset (configs/ links to lerobot_hep/configs/)
         preset = tree / "configs" / f"{suite_of(args.task).preset}.json"
-        cmd = train_command([f"--config_path={preset}", *HEP_METHODS[args.method], *args.train_arg], data,
+        cmd = train_command([*method_args(args.method, preset), *args.train_arg], data,
                             f"local/{args.task}_{args.demos}", run_dir / "train", f"curve_{args.task}",
                             seed=args.seed, **schedule)
     run_stage(cmd, run_dir / "train.log", env=env)
@@ -125,7 +127,7 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="reach_target")
     p.add_argument("--demos", type=int, default=10)
-    p.add_argument("--method", default="hep", choices=sorted(HEP_METHODS))
+    p.add_argument("--method", default="hep", choices=METHODS)
     p.add_argument("--label", default=None, help="row name of a --train-arg variant (default: --method)")
     p.add_argument("--train-arg", action="append", default=[], help="extra lerobot-train flag (repeatable)")
     p.add_argument("--eval-variant", action="append", default=[], metavar="NAME=FLAGS",
@@ -183,9 +185,9 @@ def main(argv: list[str] | None = None) -> None:
             n, success = int(overall["n_episodes"]), float(overall["pc_success"]) / 100
             lo, hi = wilson_interval(success * n, n)
             log = logged.get(step, {})
-            row = {**ident, "train_wall_s": log.get("train_wall_s"), "eval_wall_s": round(eval_wall, 1),
-                   "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
-                   **{k: log.get(k) for k in ("keypose_error_m", "loss_high", "loss_low")}}
+            row = {**ident, "train_steps": args.steps, "train_wall_s": log.get("train_wall_s"),
+                   "eval_wall_s": round(eval_wall, 1), "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
+                   **{k: log.get(k) for k in ("loss", "keypose_error_m", "loss_high", "loss_low")}}
             with curves.open("a") as f:  # appended only once the row is complete
                 f.write(json.dumps(row) + "\n")
             print(f"{ident['method']} @ {rev} step {step}: success {success:.2f} [{lo:.2f}, {hi:.2f}], keypose error "
