@@ -143,20 +143,55 @@ def load_rows(path: Path) -> list[dict]:
     return [json.loads(s) for s in path.read_text().splitlines() if s.strip()] if path.exists() else []
 
 
+def row_key(r: dict) -> tuple:
+    """What makes a grid row: task, method, demo count, training seed, budget and the demos' placement range."""
+    return (r["task"], r["method"], int(r["demos"]), int(r["seed"]), int(r["train_steps"]),
+            r.get("train_range", "full"))
+
+
+def curve_grid_rows(path: Path) -> list[dict]:
+    """The learning-curve rows (``learning_curve.py``'s ``curves.jsonl``) that are grid rows: a grid method's
+    evaluation at the end of its schedule (``step == train_steps``), on the grid's demos, evaluation seeds and
+    episode count, so a curve's last checkpoint needs no second training run. The last row per ``row_key`` wins
+    (a curve rerun on newer code replaces the older one)."""
+    rows = {}
+    for r in load_rows(path):
+        if r["method"] in METHODS and r.get("train_steps") == r["step"]:
+            r = {**r, "wall_s": round(r["train_wall_s"] + r["eval_wall_s"], 1), "train_range": "full"}
+            rows[row_key(r)] = r
+    return list(rows.values())
+
+
+def all_rows(out: Path) -> list[dict]:
+    """``grid.jsonl``'s rows, then the curve rows of ``curves.jsonl`` that no grid row already covers."""
+    rows = load_rows(out / "grid.jsonl")
+    have = {row_key(r) for r in rows}
+    return rows + [r for r in curve_grid_rows(out / "curves.jsonl") if row_key(r) not in have]
+
+
+def _columns(rows: list[dict]) -> tuple[list[str], list[int], list[tuple[str, int]]]:
+    """Tasks (in first-seen order), demo counts and the (task, demos) columns that have rows."""
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    demos = sorted({int(r["demos"]) for r in rows})
+    present = {(r["task"], int(r["demos"])) for r in rows}
+    return tasks, demos, [(t, d) for t in tasks for d in demos if (t, d) in present]  # no all-empty columns
+
+
+def _methods(rows: list[dict]) -> list[str]:
+    return [m for m in METHODS if any(r["method"] == m for r in rows)]
+
+
 def _success_table(rows: list[dict]) -> list[str]:
-    """Markdown table: success [Wilson 95 % CI] per method x (task, demos), plus the mean over tasks per demo count
-    (only where the method has every task, so the means stay comparable)."""
+    """Markdown table: success [Wilson 95 % CI] per method x (task, demos), plus the mean over the suite's tasks per
+    demo count (only where the method has every task of the suite, so the means stay comparable)."""
     from lerobot_hep.viz.plots import aggregate_success
 
     agg = aggregate_success(rows)
-    tasks = list(dict.fromkeys(r["task"] for r in rows))
-    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
-    demos = sorted({int(r["demos"]) for r in rows})
-    present = {(r["task"], int(r["demos"])) for r in rows}
-    cols = [(t, d) for t in tasks for d in demos if (t, d) in present]  # no all-empty columns
+    _, demos, cols = _columns(rows)
+    tasks = suite_of(rows[0]["task"]).tasks
     lines = ["| method | " + " | ".join(f"{t} @{d}" for t, d in cols) + " | " +
              " | ".join(f"mean @{d}" for d in demos) + " |", "|---" * (1 + len(cols) + len(demos)) + "|"]
-    for m in methods:
+    for m in _methods(rows):
         cells = []
         for t, d in cols:
             a = agg.get((t, m, d))
@@ -168,39 +203,148 @@ def _success_table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def report(out: Path, rows: list[dict]) -> None:
-    """``grid.md``: one success table per suite, then the generalization rows; one success-vs-demos plot per suite
-    and one of success per method (``success_vs_demos.png``, ``success_by_method.png`` for the UR5e suite,
-    ``..._<suite>.png`` otherwise)."""
+def _minutes_table(rows: list[dict]) -> list[str]:
+    """Markdown table: training minutes per row (mean over seeds) per method x (task, demos); rows of old runs that
+    did not split training from evaluation show their train+eval time in brackets."""
+    _, _, cols = _columns(rows)
+    lines = ["| train min | " + " | ".join(f"{t} @{d}" for t, d in cols) + " |", "|---" * (1 + len(cols)) + "|"]
+    for m in _methods(rows):
+        cells = []
+        for t, d in cols:
+            rs = [r for r in rows if (r["method"], r["task"], int(r["demos"])) == (m, t, d)]
+            split = [r["train_wall_s"] for r in rs if r.get("train_wall_s") is not None]
+            cells.append(f"{sum(split) / len(split) / 60:.0f}" if split else
+                         f"({sum(r['wall_s'] for r in rs) / len(rs) / 60:.0f})" if rs else "–")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _equal_time_table(rows: list[dict], curves: list[dict]) -> list[str]:
+    """Markdown table: beside HEP's end-of-schedule row, each baseline's success at its last curve checkpoint trained
+    no longer than HEP was (same task, demos and seed; ``curves.jsonl``'s training time). Empty without such curves."""
+    hep = {(r["task"], int(r["demos"]), int(r["seed"])): r for r in rows
+           if r["method"] == "hep" and r.get("train_wall_s") is not None}
+    baselines = [m for m in ("dp3", "diffusion") if any(c["method"] == m and
+                                                         (c["task"], int(c["demos"]), int(c["seed"])) in hep
+                                                         for c in curves)]
+    if not baselines:
+        return []
+    lines = ["| task @demos, seed | hep | " + " | ".join(f"{m}, trained no longer" for m in baselines) + " |",
+             "|---" * (2 + len(baselines)) + "|"]
+    for (task, demos, seed), h in sorted(hep.items()):
+        cells = []
+        for m in baselines:
+            pts = [c for c in curves
+                   if (c["method"], c["task"], int(c["demos"]), int(c["seed"])) == (m, task, demos, seed)
+                   and c.get("train_wall_s") is not None and c["train_wall_s"] <= h["train_wall_s"]]
+            c = max(pts, key=lambda c: c["train_wall_s"], default=None)
+            cells.append(f"{c['success']:.2f} (step {c['step']:,}, {c['train_wall_s'] / 60:.0f} min)" if c else "–")
+        if any(c != "–" for c in cells):
+            lines.append(f"| {task} @{demos}, s{seed} | {h['success']:.2f} ({h['train_steps']:,} steps, "
+                         f"{h['train_wall_s'] / 60:.0f} min) | " + " | ".join(cells) + " |")
+    return lines if len(lines) > 2 else []
+
+
+def _tables(rows: list[dict]) -> list[tuple[str, int, list[dict]]]:
+    """``(suite, train_steps, rows)`` of the full-range rows, one per suite (in the order the rows first name them)
+    and budget (largest first)."""
+    full = [r for r in rows if r.get("train_range", "full") == "full"]
+    return [(suite, steps, [r for r in full if suite_of(r["task"]).name == suite and r["train_steps"] == steps])
+            for suite in dict.fromkeys(suite_of(r["task"]).name for r in full)
+            for steps in sorted({r["train_steps"] for r in full if suite_of(r["task"]).name == suite}, reverse=True)]
+
+
+def summary(rows: list[dict]) -> list[str]:
+    """The README's results paragraph: one bullet per suite, budget and demo count, each method's success per task
+    and its mean where it has every task of the table."""
+    from lerobot_hep.viz.plots import aggregate_success
+
+    lines = []
+    for suite, steps, rs in _tables(rows):
+        agg = aggregate_success(rs)
+        _, demos, _ = _columns(rs)
+        tasks = SUITES[suite].tasks
+        for d in demos:
+            parts = []
+            for m in _methods(rs):
+                vals = [(t, agg[(t, m, d)]) for t in dict.fromkeys(r["task"] for r in rs) if (t, m, d) in agg]
+                if not vals:
+                    continue
+                seeds = [a["n_rows"] for _, a in vals]
+                mean = (f" (mean {sum(a['success'] for _, a in vals) / len(vals):.2f})" if len(vals) == len(tasks)
+                        else f" ({len(vals)} of {len(tasks)} tasks)")
+                parts.append(f"{m} " + ", ".join(f"{t} {a['success']:.2f}" for t, a in vals) + mean
+                             + (f", {max(seeds)} seeds" if max(seeds) > 1 else ""))
+            lines.append(f"- {SUITES[suite].title}, {d} demo{'s' * (d != 1)}, {steps:,} steps: " + "; ".join(parts)
+                         + ".")
+    restricted = [r for r in rows if r.get("train_range", "full") != "full"]
+    for setting in dict.fromkeys((r["train_range"], int(r["demos"]), r["train_steps"]) for r in restricted):
+        rs = [r for r in restricted if (r["train_range"], int(r["demos"]), r["train_steps"]) == setting]
+        agg = aggregate_success(rs)
+        lines.append(f"- Demos from {setting[0]}, evaluation on the full range, {setting[1]} demos, {setting[2]:,} "
+                     "steps: " + "; ".join(f"{m} {t} {a['success']:.2f}" for (t, m, _), a in sorted(agg.items()))
+                     + ".")
+    return lines
+
+
+SUMMARY_BEGIN = "<!-- grid summary: written from the rows by `python benchmarks/run_grid.py --report-only` -->"
+SUMMARY_END = "<!-- end of grid summary -->"
+
+
+def write_summary(readme: Path, rows: list[dict]) -> bool:
+    """Replace the block between ``SUMMARY_BEGIN`` and ``SUMMARY_END`` in ``readme``; False if it has no block."""
+    text = readme.read_text()
+    if SUMMARY_BEGIN not in text or SUMMARY_END not in text:
+        return False
+    head, rest = text.split(SUMMARY_BEGIN, 1)
+    readme.write_text(head + "\n".join([SUMMARY_BEGIN, *summary(rows), SUMMARY_END]) + rest.split(SUMMARY_END, 1)[1])
+    return True
+
+
+def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
+    """``grid.md``: per suite and training budget a success table, the training minutes and (where baselines have
+    learning curves) the equal-training-time view, then the generalization rows; one success-vs-demos plot and one of
+    success per method per suite, of its largest budget (``success_vs_demos.png``, ``success_by_method.png`` for the
+    UR5e suite, ``..._<suite>.png`` otherwise). ``curves``: every ``curves.jsonl`` row, for the equal-time view."""
     from lerobot_hep.viz.plots import aggregate_success, plot_success_by_method, plot_success_vs_demos
 
     if not rows:
         print("no rows yet: nothing to report")
         return
     restricted = [r for r in rows if r.get("train_range", "full") != "full"]
-    full = [r for r in rows if r.get("train_range", "full") == "full"]
-    lines = ["# Benchmark grid", "", "Success rate [Wilson 95 % CI]; pooled over seeds when several. "
-             f"Seeds: {sorted({r['seed'] for r in rows})}; episodes per row: "
-             f"{sorted({r['episodes'] for r in rows})}; train steps: {sorted({r['train_steps'] for r in rows})}."]
-    plots = []
-    for suite in dict.fromkeys(suite_of(r["task"]).name for r in full):  # in the order the rows first name them
-        suite_rows = [r for r in full if suite_of(r["task"]).name == suite]
-        lines += ["", f"## {SUITES[suite].title} (`{SUITES[suite].env_type}`)", "", *_success_table(suite_rows)]
-        methods = [m for m in METHODS if any(r["method"] == m for r in suite_rows)]
-        suffix = "" if suite == "sim" else f"_{suite}"
-        plots += [plot_success_vs_demos(suite_rows, out / f"success_vs_demos{suffix}.png", methods=methods),
-                  plot_success_by_method(suite_rows, out / f"success_by_method{suffix}.png", methods=methods)]
+    lines = ["# Benchmark grid", "", "Success rate [Wilson 95 % CI] of `lerobot-eval` episodes on seeds disjoint from "
+             "the demos, pooled over training seeds; one table per suite and training budget (steps at batch 16, "
+             "every method alike). Rows: `grid.jsonl`, and the last checkpoint of each learning curve of a grid "
+             "method (`curves.jsonl`). All on 2 CPU cores; training minutes depend on what else ran beside (see "
+             "each row's `train_wall_s`)."]
+    plots, plotted = [], set()
+    for suite, steps, suite_rows in _tables(rows):
+        lines += ["", f"## {SUITES[suite].title} (`{SUITES[suite].env_type}`), {steps:,} training steps", "",
+                  f"Seeds: {sorted({r['seed'] for r in suite_rows})}; episodes per row: "
+                  f"{sorted({r['episodes'] for r in suite_rows})}.", "", *_success_table(suite_rows), "",
+                  *_minutes_table(suite_rows)]
+        if equal_time := _equal_time_table(suite_rows, list(curves)):
+            lines += ["", "At equal training time (a baseline's last checkpoint trained no longer than HEP, on the "
+                      "same demos and seed):", "", *equal_time]
+        if suite not in plotted:
+            plotted.add(suite)
+            suffix = "" if suite == "sim" else f"_{suite}"
+            plots += [plot_success_vs_demos(suite_rows, out / f"success_vs_demos{suffix}.png",
+                                            methods=_methods(suite_rows)),
+                      plot_success_by_method(suite_rows, out / f"success_by_method{suffix}.png",
+                                             methods=_methods(suite_rows))]
     if restricted:
-        agg = aggregate_success(full)
+        agg = {(steps, *k): v for _, steps, rs in _tables(rows) for k, v in aggregate_success(rs).items()}
         lines += ["", "## Generalization: demos from a restricted placement range, evaluation on the full range", "",
-                  "| task | train range | demos | method | success [95 % CI] | same demos count, full range |",
-                  "|---|---|---|---|---|---|"]
+                  "| task | train range | demos | steps | method | success [95 % CI] | same demos count, full range |",
+                  "|---|---|---|---|---|---|---|"]
         for r in sorted(restricted, key=lambda r: (r["task"], r["train_range"], int(r["demos"]), r["method"])):
-            ref = agg.get((r["task"], r["method"], int(r["demos"])))
-            lines.append(f"| {r['task']} | {r['train_range']} | {r['demos']} | {r['method']} | {r['success']:.2f} "
-                         f"[{r['ci_low']:.2f}, {r['ci_high']:.2f}] | {f'{ref['success']:.2f}' if ref else '–'} |")
+            ref = agg.get((r["train_steps"], r["task"], r["method"], int(r["demos"])))
+            lines.append(f"| {r['task']} | {r['train_range']} | {r['demos']} | {r['train_steps']:,} | {r['method']} | "
+                         f"{r['success']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}] | "
+                         f"{f'{ref['success']:.2f}' if ref else '–'} |")
     wall = sum(float(r["wall_s"]) for r in rows)
-    lines += ["", f"{len(rows)} rows, total train+eval wall time {wall / 60:.1f} min. Rows: `grid.jsonl`."]
+    lines += ["", f"{len(rows)} rows, total train+eval wall time {wall / 60:.1f} min."]
     (out / "grid.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'grid.md'}" + "".join(f" and {png}" for png in plots))
 
@@ -235,14 +379,13 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("--object-yaw-range / --spawn-region restrict the UR5e suite's tasks, not Meta-World's")
     if not args.report_only:
         setting = train_range(args.object_yaw_range, args.spawn_region)
-        done = {(r["task"], r["method"], int(r["demos"]), int(r["seed"])) for r in load_rows(grid)
-                if r.get("train_range", "full") == setting}
+        done = {row_key(r) for r in all_rows(out)}
         todo = [(t, int(d), m, int(s)) for t in tasks for d in args.demos.split(",")
                 for m in methods for s in args.seeds.split(",")]
         start = time.time()
         for i, (t, d, m, s) in enumerate(todo, 1):
             tag = f"[{i}/{len(todo)}] {t} demos={d} {m} seed={s}" + ("" if setting == "full" else f" {setting}")
-            if (t, m, d, s) in done:
+            if (t, m, d, s, args.steps, setting) in done:
                 print(f"{tag}: already in {grid.name}, skipped", flush=True)
                 continue
             row = run_row(out, t, d, m, s, args.steps, args.eval_episodes, args.object_yaw_range,
@@ -251,7 +394,10 @@ def main(argv: list[str] | None = None) -> None:
                 f.write(json.dumps(row) + "\n")
             print(f"{tag}: success {row['success']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}] in "
                   f"{row['wall_s']:.0f} s (grid elapsed {(time.time() - start) / 60:.1f} min)", flush=True)
-    report(out, load_rows(grid))
+    rows = all_rows(out)
+    report(out, rows, load_rows(out / "curves.jsonl"))
+    if out == (REPO / "benchmarks" / "results").resolve() and write_summary(REPO / "README.md", rows):
+        print(f"updated the grid summary in {REPO / 'README.md'}")
 
 
 if __name__ == "__main__":

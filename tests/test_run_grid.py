@@ -1,6 +1,7 @@
 """benchmarks/run_grid.py's bookkeeping: row labels, the report's tables and the generalization section."""
 
 import importlib.util
+import json
 from pathlib import Path
 
 import pytest
@@ -12,10 +13,20 @@ run_grid = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(run_grid)
 
 
-def row(task, method, demos, success, train_range="full"):
+def row(task, method, demos, success, train_range="full", steps=400, seed=0, train_wall_s=None):
     lo, hi = max(0.0, success - 0.1), min(1.0, success + 0.1)
-    return {"task": task, "method": method, "demos": demos, "success": success, "seed": 0, "episodes": 50,
-            "train_steps": 400, "wall_s": 60.0, "ci_low": lo, "ci_high": hi, "train_range": train_range}
+    return {"task": task, "method": method, "demos": demos, "success": success, "seed": seed, "episodes": 50,
+            "train_steps": steps, "wall_s": 60.0, "train_wall_s": train_wall_s, "ci_low": lo, "ci_high": hi,
+            "train_range": train_range}
+
+
+def curve(task, method, step, success, train_wall_s, steps=2000):
+    return {"task": task, "demos": 10, "method": method, "seed": 0, "rev": "abc", "step": step, "train_steps": steps,
+            "train_wall_s": train_wall_s, "eval_wall_s": 30.0, "success": success, "ci_low": success - 0.1,
+            "ci_high": success + 0.1, "episodes": 50}
+
+
+UR5E_TASKS = run_grid.SUITES["sim"].tasks
 
 
 def test_train_range_labels():
@@ -25,8 +36,8 @@ def test_train_range_labels():
 
 
 def test_report_tables_means_and_generalization(tmp_path):
-    rows = [row("reach_target", "hep", 10, 0.8), row("pick_lift", "hep", 10, 0.6),
-            row("reach_target", "diffusion", 10, 0.2), row("reach_target", "hep", 10, 0.5, "yaw0:90"),
+    hep_all = [row(t, "hep", 10, s) for t, s in zip(UR5E_TASKS, (0.8, 0.6, 0.7, 0.7, 0.7, 0.7), strict=True)]
+    rows = [*hep_all, row("reach_target", "diffusion", 10, 0.2), row("reach_target", "hep", 10, 0.5, "yaw0:90"),
             {k: v for k, v in row("pick_lift", "diffusion", 10, 0.4).items() if k != "train_range"},  # old rows
             row("push-v3", "hep", 10, 0.9), row("push-v3", "diffusion", 10, 0.1)]
     run_grid.report(tmp_path, rows)
@@ -34,13 +45,13 @@ def test_report_tables_means_and_generalization(tmp_path):
     ur5e, rest = md.split("## UR5e suite")[1].split("## Meta-World")
     metaworld, general = rest.split("## Generalization")
     hep = next(line for line in ur5e.splitlines() if line.startswith("| hep |"))
-    assert "0.80 [0.70, 0.90]" in hep and hep.rstrip(" |").endswith("0.70")  # mean over the suite's two tasks
+    assert "0.80 [0.70, 0.90]" in hep and hep.rstrip(" |").endswith("0.70")  # mean over the suite's six tasks
     diffusion = next(line for line in ur5e.splitlines() if line.startswith("| diffusion |"))
-    assert diffusion.rstrip(" |").endswith("0.30")
+    assert diffusion.rstrip(" |").endswith("–")  # two of six tasks: no mean
     assert "push-v3" not in ur5e and "reach_target" not in metaworld  # each suite has its own table and mean
-    assert next(line for line in metaworld.splitlines() if line.startswith("| hep |")).rstrip(" |").endswith("0.90")
-    assert "| reach_target | yaw0:90 | 10 | hep | 0.50 [0.40, 0.60] | 0.80 |" in general
-    assert "7 rows" in md
+    assert next(line for line in metaworld.splitlines() if line.startswith("| hep |")).rstrip(" |").endswith("–")
+    assert "| reach_target | yaw0:90 | 10 | 400 | hep | 0.50 [0.40, 0.60] | 0.80 |" in general
+    assert f"{len(rows)} rows" in md
     assert (tmp_path / "success_vs_demos.png").stat().st_size > 0
     assert (tmp_path / "success_vs_demos_metaworld.png").stat().st_size > 0
     assert (tmp_path / "success_by_method.png").stat().st_size > 0
@@ -71,3 +82,49 @@ def test_dp3_rows_crop_to_the_suite_box():
     assert "--policy.workspace_min=[-0.35,0.35,-0.02]" in mw and "--policy.workspace_max=[0.35,1.05,0.5]" in mw
     assert run_grid.method_args("hep_no_ft", sim_preset) == [f"--config_path={sim_preset}",
                                                               "--policy.use_frame_transfer=false"]
+
+
+def test_budgets_get_their_own_tables_and_curves_end_rows_join_the_grid(tmp_path):
+    (tmp_path / "grid.jsonl").write_text("\n".join(json.dumps(r) for r in (
+        row("reach_target", "hep", 10, 0.3), row("pick_lift", "hep", 10, 0.9, steps=2000, train_wall_s=1800.0))))
+    (tmp_path / "curves.jsonl").write_text("\n".join(json.dumps(r) for r in (
+        curve("reach_target", "hep", 1000, 0.7, 900.0), curve("reach_target", "hep", 2000, 0.95, 1900.0),
+        curve("reach_target", "hep/ddim10", 2000, 0.5, 1900.0),  # an eval variant: not a grid method
+        curve("pick_lift", "hep", 2000, 0.1, 2000.0),  # covered by grid.jsonl's row: the grid row counts
+        curve("reach_target", "ema_aug", 2000, 0.2, 1900.0),  # a --label variant: not a grid method
+        curve("reach_target", "dp3", 1000, 0.4, 700.0), curve("reach_target", "dp3", 2000, 0.6, 1400.0),
+        curve("reach_target", "dp3", 3000, 0.65, 2100.0, steps=3000))))
+    rows = run_grid.all_rows(tmp_path)
+    assert sorted((r["task"], r["method"], r["train_steps"], r["success"]) for r in rows) == [
+        ("pick_lift", "hep", 2000, 0.9), ("reach_target", "dp3", 2000, 0.6), ("reach_target", "dp3", 3000, 0.65),
+        ("reach_target", "hep", 400, 0.3), ("reach_target", "hep", 2000, 0.95)]
+    run_grid.report(tmp_path, rows, run_grid.load_rows(tmp_path / "curves.jsonl"))
+    md = (tmp_path / "grid.md").read_text()
+    big, small = md.split("2,000 training steps")[1].split("400 training steps")
+    assert "| hep | 0.90 [0.80, 1.00] | 0.95 [0.85, 1.05] | – |" in big and "0.30" in small and "0.95" not in small
+    assert "| hep | 30 | 32 |" in big  # training minutes
+    # equal time: dp3's last checkpoint within hep's 1,900 s is step 2,000 of the 2,000-step run (1,400 s)
+    assert "| reach_target @10, s0 | 0.95 (2,000 steps, 32 min) | 0.60 (step 2,000, 23 min) |" in big
+    lines = run_grid.summary(rows)
+    assert lines[0] == ("- UR5e suite, 10 demos, 3,000 steps: dp3 reach_target 0.65 (1 of 6 tasks).")
+    assert lines[1].startswith("- UR5e suite, 10 demos, 2,000 steps: hep pick_lift 0.90, reach_target 0.95 (2 of 6")
+
+
+def test_write_summary_replaces_only_its_block(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{run_grid.SUMMARY_BEGIN}\nold claim\n{run_grid.SUMMARY_END}\noutro\n")
+    assert run_grid.write_summary(readme, [row("reach_target", "hep", 10, 0.5)])
+    text = readme.read_text()
+    assert "old claim" not in text and text.startswith("intro\n") and text.endswith("outro\n")
+    assert "- UR5e suite, 10 demos, 400 steps: hep reach_target 0.50 (1 of 6 tasks)." in text
+    (tmp_path / "other.md").write_text("no block")
+    assert not run_grid.write_summary(tmp_path / "other.md", [])
+
+
+def test_readme_results_are_the_committed_rows():
+    """The README's grid paragraph is what the runner writes from grid.jsonl and curves.jsonl: no number drifts."""
+    results = Path(__file__).parents[1] / "benchmarks" / "results"
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    block = text.split(run_grid.SUMMARY_BEGIN)[1].split(run_grid.SUMMARY_END)[0].strip("\n").splitlines()
+    assert block == run_grid.summary(run_grid.all_rows(results)), \
+        "README's grid summary is stale: run python benchmarks/run_grid.py --report-only"
