@@ -5,8 +5,11 @@ the ``hep`` policy config (``--policy.type=hep``), the DP3-style baseline's conf
 ``hep_sim`` env config (``--env.type=hep_sim``), the ``hep_metaworld`` env config (``--env.type=hep_metaworld``,
 Meta-World; metaworld itself is imported lazily), the ``ur5e`` robot (``--robot.type=ur5e``) and the ``spacemouse``
 teleoperator (``--teleop.type=spacemouse``).
-LeRobot's CLIs import it through the ``lerobot_policy_hep`` shim.
+LeRobot's CLIs import it through the ``lerobot_policy_hep`` shim. Where LeRobot's dataset module is already loaded (its
+CLIs load it first), it also speeds up LeRobot 0.6.1's ``delta_timestamps`` queries (:mod:`.dataset_queries`).
 """
+
+import sys
 
 from .baselines.dp3.configuration_dp3 import DP3Config
 from .metaworld.config import HEPMetaWorldEnvConfig
@@ -14,6 +17,11 @@ from .policy.configuration_hep import HEPConfig
 from .real import SpaceMouseConfig, UR5eConfig
 from .sim.config import HEPSimEnvConfig
 from .version import __version__
+
+if "lerobot.datasets.dataset_reader" in sys.modules:
+    from .dataset_queries import install
+
+    install()
 
 __all__ = ["DP3Config", "HEPConfig", "HEPMetaWorldEnvConfig", "HEPSimEnvConfig", "SpaceMouseConfig", "UR5eConfig",
            "__version__"]

@@ -1,0 +1,75 @@
+"""lerobot_hep.dataset_queries: LeRobot 0.6.1's delta_timestamps queries, answered from one-column views, return
+exactly what LeRobot's own code returns (tensors, padding, episode-filtered indices, video timestamps)."""
+
+from types import SimpleNamespace
+
+import pytest
+import torch
+from lerobot.datasets.dataset_reader import DatasetReader
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_hep import dataset_queries
+
+from .policy.synthetic_data import make_dataset
+
+DELTAS = {"observation.point_cloud": [-0.1, 0.0], "observation.state": [-0.1, 0.0],
+          "action": [0.1 * i for i in range(-1, 15)]}  # DP3's windows at 10 fps, past the episodes' ends
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data") / "synthetic"
+    make_dataset(root, episodes=3, num_points=32)
+    return root
+
+
+@pytest.fixture
+def lerobot_queries():
+    """LeRobot's own methods for the test, the module's installed state restored after it."""
+    installed = {name: DatasetReader.__dict__[name] for name in dataset_queries._REPLACED}
+    dataset_queries.uninstall()
+    yield
+    for name, method in installed.items():
+        setattr(DatasetReader, name, method)
+
+
+def items(root, episodes=None):
+    ds = LeRobotDataset("local/hep_synthetic", root=root, delta_timestamps=DELTAS, episodes=episodes)
+    picks = sorted({0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1})
+    return ds, [ds[i] for i in picks]
+
+
+@pytest.mark.parametrize("episodes", [None, [1, 2]])
+def test_same_items_as_lerobot(root, episodes, lerobot_queries):
+    _, expected = items(root, episodes)
+    assert dataset_queries.install()
+    _, got = items(root, episodes)
+    for want, have in zip(expected, got, strict=True):
+        assert set(want) == set(have)
+        for key, value in want.items():
+            if isinstance(value, torch.Tensor):
+                assert torch.equal(value, have[key]), key
+            else:
+                assert value == have[key], key
+    assert got[-1]["action_is_pad"][-1] and not got[0]["action_is_pad"][1]  # windows cross the episode's end
+
+
+def test_video_timestamps_as_lerobot(root, lerobot_queries):
+    ds, _ = items(root, [1, 2])
+    reader = ds.reader
+    # a stand-in with one "video" key: both versions read its frames' timestamps from the same rows
+    fake = SimpleNamespace(_meta=SimpleNamespace(video_keys=["observation.images.front", "observation.images.top"]),
+                           hf_dataset=reader.hf_dataset, _absolute_to_relative_idx=reader._absolute_to_relative_idx)
+    first = int(reader.hf_dataset[0]["index"])
+    query = {"observation.images.front": [first + 3, first + 4, first + 5]}
+    want = DatasetReader._get_query_timestamps(fake, 0.7, query)
+    assert dataset_queries._get_query_timestamps(fake, 0.7, query) == want
+    assert want["observation.images.top"] == [0.7] and len(want["observation.images.front"]) == 3
+
+
+def test_other_lerobot_versions_are_left_alone(monkeypatch, lerobot_queries):
+    import lerobot
+
+    monkeypatch.setattr(lerobot, "__version__", "0.7.0")
+    assert not dataset_queries.install()
+    assert DatasetReader.__dict__["_query_hf_dataset"] is not dataset_queries._query_hf_dataset
