@@ -181,14 +181,32 @@ def _methods(rows: list[dict]) -> list[str]:
     return [m for m in METHODS if any(r["method"] == m for r in rows)]
 
 
+# Published success rates at 10 demos, beside the suite's own rows under their own protocol: DP3 (Ze et al., RSS
+# 2024), Table XVIII, Meta-World: 3 seeds, the mean of the top-5 of evaluations every 200 epochs, 200-step episodes.
+PUBLISHED = {"metaworld": {
+    "DP3 (published)": {"reach-v3": 0.24, "button-press-topdown-v3": 1.00, "push-v3": 0.51, "drawer-open-v3": 1.00,
+                        "door-open-v3": 0.99},
+    "Diffusion Policy (published)": {"reach-v3": 0.18, "button-press-topdown-v3": 0.98, "push-v3": 0.30,
+                                     "drawer-open-v3": 0.93, "door-open-v3": 0.98},
+}}
+PUBLISHED_DEMOS = 10
+PUBLISHED_PROTOCOL = {"metaworld": "DP3's paper (Table XVIII): 3 seeds, the mean of the top-5 of evaluations every "
+                                   "200 epochs, 200-step episodes; the rows above: the last checkpoint of one run per "
+                                   "seed, 50 episodes of 150 steps"}
+
+
 def _success_table(rows: list[dict]) -> list[str]:
     """Markdown table: success [Wilson 95 % CI] per method x (task, demos), plus the mean over the suite's tasks per
-    demo count (only where the method has every task of the suite, so the means stay comparable)."""
+    demo count (only where the method has every task of the suite, so the means stay comparable), then the suite's
+    published rows (``PUBLISHED``) at their demo count."""
     from lerobot_hep.viz.plots import aggregate_success
 
     agg = aggregate_success(rows)
     _, demos, cols = _columns(rows)
-    tasks = suite_of(rows[0]["task"]).tasks
+    suite = suite_of(rows[0]["task"])
+    tasks = suite.tasks
+    if suite.name in PUBLISHED and PUBLISHED_DEMOS in demos:  # every task the published rows have
+        cols += [(t, PUBLISHED_DEMOS) for t in tasks if (t, PUBLISHED_DEMOS) not in cols]
     lines = ["| method | " + " | ".join(f"{t} @{d}" for t, d in cols) + " | " +
              " | ".join(f"mean @{d}" for d in demos) + " |", "|---" * (1 + len(cols) + len(demos)) + "|"]
     for m in _methods(rows):
@@ -200,6 +218,10 @@ def _success_table(rows: list[dict]) -> list[str]:
             vals = [agg[(t, m, d)]["success"] for t in tasks if (t, m, d) in agg]
             cells.append(f"{sum(vals) / len(vals):.2f}" if len(vals) == len(tasks) else "–")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    for name, success in PUBLISHED.get(suite.name, {}).items():
+        cells = [f"{success[t]:.2f}" if d == PUBLISHED_DEMOS and t in success else "–" for t, d in cols]
+        cells += [f"{sum(success[t] for t in tasks) / len(tasks):.2f}" if d == PUBLISHED_DEMOS else "–" for d in demos]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -322,6 +344,7 @@ def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
         lines += ["", f"## {SUITES[suite].title} (`{SUITES[suite].env_type}`), {steps:,} training steps", "",
                   f"Seeds: {sorted({r['seed'] for r in suite_rows})}; episodes per row: "
                   f"{sorted({r['episodes'] for r in suite_rows})}.", "", *_success_table(suite_rows), "",
+                  *([f"Published rows: {PUBLISHED_PROTOCOL[suite]}.", ""] if suite in PUBLISHED else []),
                   *_minutes_table(suite_rows)]
         if equal_time := _equal_time_table(suite_rows, list(curves)):
             lines += ["", "At equal training time (a baseline's last checkpoint trained no longer than HEP, on the "

@@ -50,6 +50,9 @@ def test_report_tables_means_and_generalization(tmp_path):
     assert diffusion.rstrip(" |").endswith("–")  # two of six tasks: no mean
     assert "push-v3" not in ur5e and "reach_target" not in metaworld  # each suite has its own table and mean
     assert next(line for line in metaworld.splitlines() if line.startswith("| hep |")).rstrip(" |").endswith("–")
+    # DP3's published numbers under their own protocol, over every task they cover
+    assert "| DP3 (published) | 0.51 | 0.24 | 1.00 | 1.00 | 0.99 | 0.75 |" in metaworld  # push-v3 first: it has rows
+    assert "drawer-open-v3 @10" in metaworld and "top-5" in metaworld
     assert "| reach_target | yaw0:90 | 10 | 400 | hep | 0.50 [0.40, 0.60] | 0.80 |" in general
     assert f"{len(rows)} rows" in md
     assert (tmp_path / "success_vs_demos.png").stat().st_size > 0
