@@ -21,7 +21,14 @@ resumed by rerunning the same command (the interrupted row is redone from scratc
 evaluation uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same
 ``--steps`` and batch size. ``wall_s`` is training + evaluation time, split into ``train_wall_s`` and ``eval_wall_s``
 (demo generation is cached and excluded).
-Afterwards ``<out>/grid.md`` (Wilson 95 % intervals) and ``<out>/success_vs_demos.png`` are written.
+
+A row is ``(task, method, demos, seed, train_steps, train_range)``: each budget gets its own table. The last
+checkpoint of a ``learning_curve.py`` run of a grid method (``step == train_steps`` in ``<out>/curves.jsonl``) is a
+grid row too, and such a curve for a baseline also gives the equal-training-time view (its last checkpoint trained no
+longer than HEP). Afterwards ``<out>/grid.md`` (Wilson 95 % intervals, training minutes, DP3's published Meta-World
+numbers beside ours) and the plots are written; for the repository's ``benchmarks/results`` also the README's grid
+summary, between its ``SUMMARY_BEGIN`` / ``SUMMARY_END`` markers (``tests/test_run_grid.py`` checks that it matches the
+committed rows).
 """
 
 from __future__ import annotations
