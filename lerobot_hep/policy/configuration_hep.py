@@ -130,7 +130,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     # --- Diffusion (diffusers schedulers) ---------------------------------------------------------------------------
     noise_scheduler_type: str = "DDPM"  # "DDPM" (paper) or "DDIM" (fast sampler)
     num_train_timesteps: int = 100  # diffusion steps in training
-    num_inference_steps: int | None = None  # sampling steps; None: num_train_timesteps (use ~10 with DDIM)
+    num_inference_steps: int | None = None  # sampling steps; None: num_train_timesteps (DDPM: strided, 10 suffice)
     beta_schedule: str = "squaredcos_cap_v2"  # diffusers beta schedule
     prediction_type: str = "epsilon"  # "epsilon" or "sample"
     clip_sample: bool = True  # clip denoised samples to +-clip_sample_range
