@@ -66,6 +66,10 @@ logger = logging.getLogger(__name__)
 
 def solve_samples(samples: dict, method: str = "kabsch") -> Calibration:
     """Samples dict (format in the module doc) -> :class:`Calibration` with per-camera rms error metadata."""
+    if method == "kabsch" and "marker_offset" not in samples:
+        # a silent zero offset would put every marker at the TCP and bias the extrinsics by the real offset
+        raise CalibrationError("Kabsch needs the marker centre in the TCP frame: the samples have no 'marker_offset' "
+                               "(measure it, or solve with method 'hand_eye', which estimates it)")
     offset = np.asarray(samples.get("marker_offset", [0.0, 0.0, 0.0]), dtype=np.float64)
     cams = {}
     for serial, cam in samples.get("cameras", {}).items():

@@ -86,6 +86,14 @@ def test_recovers_sim_extrinsics_from_noisy_marker_observations(method):
         assert calib.by_serial(serial).meta["rms_error_m"] < 0.002
 
 
+def test_kabsch_refuses_samples_without_the_marker_offset():
+    samples, _ = sim_samples(num_poses=6, seed=3, image_size=(24, 32))
+    del samples["marker_offset"]
+    with pytest.raises(CalibrationError, match="marker_offset"):
+        solve_samples(samples, "kabsch")
+    assert solve_samples(samples, "hand_eye").cameras  # AX=XB estimates the offset itself
+
+
 def test_calibrate_command(tmp_path):
     calibrate_main(["sim", "--out", str(tmp_path / "s.json"), "--num_poses", "6"])
     calibrate_main(["solve", "--samples", str(tmp_path / "s.json"), "--out", str(tmp_path / "c.json")])
