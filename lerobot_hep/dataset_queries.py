@@ -4,7 +4,7 @@ A policy with ``delta_timestamps`` (an action chunk, an observation history: the
 diffusion) makes ``LeRobotDataset`` read several rows per sample. LeRobot 0.6.1 reads them with
 ``hf_dataset[key][indices]``; since ``datasets`` 4.4 a dataset with a transform (LeRobot always sets
 ``hf_transform_to_torch``) answers that by converting whole rows, so every sample converts the point clouds of every
-queried row only to keep one column: on a 1,024-point cloud dataset 130-150 ms per sample against 10 ms without
+queried row only to keep one column: on a 1,024-point cloud dataset 120-150 ms per sample against 10 ms without
 deltas, which leaves a 2-core machine's training waiting on its data loader. Upstream answers each key from a cached
 single-column view (``select_columns``, a schema projection that keeps the column-wise transform), which returns the
 same tensors; :func:`install` does the same for 0.6.1's ``DatasetReader`` and nothing for any other version.

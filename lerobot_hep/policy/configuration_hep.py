@@ -128,7 +128,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     ema_max_decay: float = 0.9999  # cap on the EMA decay (EquiDiff's)
 
     # --- Diffusion (diffusers schedulers) ---------------------------------------------------------------------------
-    noise_scheduler_type: str = "DDPM"  # "DDPM" (paper) or "DDIM" (fast sampler)
+    noise_scheduler_type: str = "DDPM"  # "DDPM" (paper; stochastic, strided when fewer steps) or "DDIM" (deterministic)
     num_train_timesteps: int = 100  # diffusion steps in training
     num_inference_steps: int | None = None  # sampling steps; None: num_train_timesteps (DDPM: strided, 10 suffice)
     beta_schedule: str = "squaredcos_cap_v2"  # diffusers beta schedule
