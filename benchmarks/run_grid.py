@@ -285,7 +285,8 @@ def _tables(rows: list[dict]) -> list[tuple[str, int, list[dict]]]:
 
 def summary(rows: list[dict]) -> list[str]:
     """The README's results paragraph: one bullet per suite, budget and demo count, each method's success per task
-    and its mean where it has every task of the table."""
+    and its mean where it has every task of the suite (else how many it has), then one bullet per restricted
+    placement range."""
     from lerobot_hep.viz.plots import aggregate_success
 
     lines = []
