@@ -10,8 +10,15 @@ ungrouped convolution both gradients are themselves convolutions that oneDNN's f
   "batch" is the input channels and whose "kernel" is the output gradient.
 
 A training step of the CPU preset runs about 1.3 times as fast with it (``benchmarks/bench_policy.py --baseline``).
-Values agree with autograd's to float rounding (tests compare them), so equivariance and checkpoints are untouched;
-CUDA, eval mode and other convolution settings use escnn's own path.
+
+Without gradients (inference), one more CPU detail: PyTorch's dispatch sends a 3-D convolution of a single sample
+to its native im2col kernel instead of oneDNN unless ``C * D * H`` exceeds 20,480, and on the policy's grids that
+kernel is 2-3 times slower than oneDNN's (16 channels on 16^3: 8.7 against 2.6 ms on one core). Planning one
+observation at a time (a robot; ``bench_policy.py``'s chunk latency) is that case, so :func:`conv3d` calls oneDNN
+directly without gradients.
+
+Values agree with PyTorch's to float rounding (tests compare them), so equivariance and checkpoints are untouched;
+CUDA and other convolution settings (padding modes, strides, dilation, groups) use escnn's own path.
 """
 
 from __future__ import annotations
@@ -48,29 +55,32 @@ class _Conv3dForwardGradients(torch.autograd.Function):
 def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int | tuple[int, int, int] = 0) -> Tensor:
     """``F.conv3d`` with stride 1: ``(B, C_in, D, H, W)`` x ``(C_out, C_in, k, k, k)`` -> ``(B, C_out, D', H', W')``.
 
-    On CPU with gradients enabled the backward pass runs as two forward convolutions (module doc); otherwise this is
-    ``F.conv3d``.
+    On CPU with gradients enabled the backward pass runs as two forward convolutions; without them, float32 inputs go
+    to oneDNN whatever their batch size (module doc). Otherwise this is ``F.conv3d``.
     """
     pad = (padding,) * 3 if isinstance(padding, int) else tuple(padding)
-    if x.device.type == "cpu" and torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
-        return _Conv3dForwardGradients.apply(x, weight, bias, pad)
+    if x.device.type == "cpu":
+        if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
+            return _Conv3dForwardGradients.apply(x, weight, bias, pad)
+        if x.dtype == torch.float32 and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled:
+            return torch.mkldnn_convolution(x, weight, bias, pad, (1, 1, 1), (1, 1, 1), 1)
     return F.conv3d(x, weight, bias, padding=pad)
 
 
 class R3Conv(enn.R3Conv):
-    """``escnn.nn.R3Conv`` whose training-mode convolution is :func:`conv3d` (same filters, same values).
+    """``escnn.nn.R3Conv`` whose convolution is :func:`conv3d` (same filters, same values).
 
-    Only the plain case is rerouted: zero padding, stride 1, no dilation, one group. Eval mode keeps escnn's
-    cached expanded filter and ``F.conv3d``.
+    Only the plain case is rerouted: zero padding, stride 1, no dilation, one group. As in escnn, eval mode convolves
+    with the expanded filter and bias cached by ``eval()`` (``filter``, ``expanded_bias``).
     """
 
     def forward(self, input: enn.GeometricTensor) -> enn.GeometricTensor:
         plain = self.padding_mode == "zeros" and self.groups == 1 and _all_ones(self.stride, self.dilation)
-        if not (self.training and plain):
+        if not plain:
             return super().forward(input)
         if input.type != self.in_type:
             raise ValueError("input GeometricTensor has the wrong field type for this convolution")
-        filter_, bias = self.expand_parameters()
+        filter_, bias = self.expand_parameters() if self.training else (self.filter, self.expanded_bias)
         return enn.GeometricTensor(conv3d(input.tensor, filter_, bias, self.padding), self.out_type)
 
 

@@ -33,10 +33,16 @@ def test_conv3d_matches_autograd(kernel, padding, grid):
         assert torch.allclose(a, b, rtol=1e-4, atol=1e-4 * b.abs().max().item()), name
 
 
-def test_conv3d_without_grad_is_plain_conv():
-    x, weight = torch.randn(2, 3, 4, 4, 4), torch.randn(2, 3, 3, 3, 3)
+@pytest.mark.parametrize("batch", [1, 2])
+def test_conv3d_without_grad_matches_plain_conv(batch):
+    """Inference (oneDNN at any batch size, where PyTorch would take its native kernel for one sample)."""
+    g = torch.Generator().manual_seed(batch)
+    x, weight, bias = torch.randn(batch, 16, 8, 8, 8, generator=g), torch.randn(8, 16, 3, 3, 3, generator=g), \
+        torch.randn(8, generator=g)
     with torch.no_grad():
-        assert torch.equal(conv3d(x, weight, None, 1), F.conv3d(x, weight, padding=1))
+        ours, ref = conv3d(x, weight, bias, 1), F.conv3d(x, weight, bias, padding=1)
+    assert ours.shape == ref.shape == (batch, 8, 8, 8, 8)
+    assert torch.allclose(ours, ref, rtol=1e-5, atol=1e-5 * ref.abs().max().item())
 
 
 def test_r3conv_trains_like_escnn():
