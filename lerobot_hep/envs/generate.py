@@ -189,6 +189,7 @@ def _generate(opts: GenerationOptions, cls: type, env_kwargs: dict, root: Path, 
     from tqdm import tqdm
 
     datasets.disable_progress_bars()  # one "Map" bar per saved episode would drown ours
+    os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder prints a 20-line banner per episode; keep its errors
     task, episodes, suite = opts.task, opts.episodes, opts.suite
     if root.exists():
         if not opts.overwrite:
