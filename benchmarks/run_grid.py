@@ -34,8 +34,10 @@ committed rows).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import shutil
+import subprocess
 import time
 from pathlib import Path
 
@@ -159,14 +161,28 @@ def row_key(r: dict) -> tuple:
 def curve_grid_rows(path: Path) -> list[dict]:
     """The learning-curve rows (``learning_curve.py``'s ``curves.jsonl``) that are grid rows: a grid method's
     evaluation at the end of its schedule (``step == train_steps``), on the grid's demos, evaluation seeds and
-    episode count, so a curve's last checkpoint needs no second training run. The last row per ``row_key`` wins
-    (a curve rerun on newer code replaces the older one)."""
-    rows = {}
+    episode count, so a curve's last checkpoint needs no second training run. Per ``row_key`` the row of the newest
+    commit wins (a curve rerun on newer code replaces the older one, and a baseline curve of older code, e.g.
+    ``learning_curve.py --rev``, run after it does not); between rows of one commit, or of commits git does not know
+    here, the later row in the file."""
+    rows: dict[tuple, dict] = {}
     for r in load_rows(path):
         if r["method"] in METHODS and r.get("train_steps") == r["step"]:
             r = {**r, "wall_s": round(r["train_wall_s"] + r["eval_wall_s"], 1), "train_range": "full"}
-            rows[row_key(r)] = r
+            key = row_key(r)
+            if key not in rows or commit_time(r.get("rev")) >= commit_time(rows[key].get("rev")):
+                rows[key] = r
     return list(rows.values())
+
+
+@functools.cache
+def commit_time(rev: str | None) -> int:
+    """Committer time (Unix seconds) of a row's ``rev`` (``+dirty`` ignored) in this repository; 0 if git has none."""
+    if not rev:
+        return 0
+    done = subprocess.run(["git", "-C", str(Path(__file__).resolve().parents[1]), "show", "-s", "--format=%ct",
+                           rev.split("+")[0], "--"], capture_output=True, text=True)
+    return int(done.stdout.strip() or 0) if done.returncode == 0 else 0
 
 
 def all_rows(out: Path) -> list[dict]:

@@ -113,6 +113,25 @@ def test_budgets_get_their_own_tables_and_curves_end_rows_join_the_grid(tmp_path
     assert lines[1].startswith("- UR5e suite, 10 demos, 2,000 steps: hep pick_lift 0.90, reach_target 0.95 (2 of 6")
 
 
+def test_the_newest_commits_curve_is_the_grid_row(tmp_path):
+    """A baseline curve of older code (``learning_curve.py --rev``) appended after today's does not replace it."""
+    import subprocess
+
+    revs = subprocess.run(["git", "-C", str(Path(__file__).parents[1]), "log", "-2", "--format=%h %ct"],
+                          capture_output=True, text=True, check=True).stdout.split("\n")[:2]
+    (new, new_t), (old, old_t) = (line.split() for line in revs)
+    assert int(new_t) >= int(old_t) > 0 and run_grid.commit_time(new) == int(new_t)
+    assert run_grid.commit_time("deadbee") == 0 and run_grid.commit_time(None) == 0
+    later = {**curve("reach_target", "hep", 2000, 0.5, 1800.0), "rev": old}
+    (tmp_path / "curves.jsonl").write_text("\n".join(json.dumps(r) for r in (
+        {**curve("reach_target", "hep", 2000, 0.9, 1900.0), "rev": new}, later,
+        {**curve("pick_lift", "hep", 2000, 0.3, 1900.0), "rev": "deadbee"},  # git does not know either:
+        {**curve("pick_lift", "hep", 2000, 0.4, 1900.0), "rev": "deadbef"})))  # the later row wins
+    rows = {r["task"]: r for r in run_grid.curve_grid_rows(tmp_path / "curves.jsonl")}
+    assert rows["reach_target"]["success"] == (0.5 if int(old_t) == int(new_t) else 0.9)
+    assert rows["pick_lift"]["success"] == 0.4
+
+
 def test_write_summary_replaces_only_its_block(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text(f"intro\n{run_grid.SUMMARY_BEGIN}\nold claim\n{run_grid.SUMMARY_END}\noutro\n")
