@@ -6,7 +6,8 @@
     python benchmarks/learning_curve.py --task reach_target --demos 10 --steps 2000 --rev b401a25
     python benchmarks/learning_curve.py --report-only
 
-A curve is identified by ``(task, demos, method, seed, rev)``: ``--method`` is one of ``run_grid.py``'s methods
+A curve is identified by ``(task, demos, method, seed, rev, train_steps)`` (a 1,000-step and a 2,000-step schedule
+of one commit are two curves, each in its own run directory): ``--method`` is one of ``run_grid.py``'s methods
 (``hep``, ``hep_no_stacked_voxel``, ..., ``dp3``, ``diffusion``), so baselines get curves too and can be compared at
 equal training time as well as at equal steps; ``--label`` names a variant made with extra ``--train-arg`` flags (e.g.
 ``--label lr1e-3 --train-arg=--policy.optimizer_lr=1e-3``), ``--rev`` runs training and evaluation on the code of
@@ -43,7 +44,7 @@ from lerobot_hep.envs.suites import suite_of
 from run_grid import EVAL_ARGS, EVAL_BATCH_SIZE, EVAL_SEED0, METHODS, demos_dataset, load_rows, method_args
 
 REPO = Path(__file__).resolve().parents[1]
-KEY = ("task", "demos", "method", "seed", "rev", "step")
+KEY = ("task", "demos", "method", "seed", "rev", "train_steps", "step")
 
 
 def checkout(out: Path, rev: str | None) -> tuple[Path, str]:
@@ -162,16 +163,16 @@ def main(argv: list[str] | None = None) -> None:
     pythonpath = os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     env = {**os.environ, "PYTHONPATH": pythonpath}
     data = demos_dataset(out, args.task, args.demos)
-    run_dir = out / "runs" / f"curve_{args.task}_{args.demos}_{method}_s{args.seed}_{rev}"
+    run_dir = out / "runs" / f"curve_{args.task}_{args.demos}_{method}_s{args.seed}_{args.steps}steps_{rev}"
     run_dir.mkdir(parents=True, exist_ok=True)
     curves = out / "curves.jsonl"
-    done = {tuple(r[k] for k in KEY) for r in load_rows(curves)}
+    done = {tuple(r.get(k) for k in KEY) for r in load_rows(curves)}
     train(tree, args, data, run_dir, env)
     logged = {r["step"]: r for r in train_rows(run_dir / "train.log")}
     for step in range(args.eval_every, args.steps + 1, args.eval_every):
         for suffix, extra in variants.items():
             ident = {"task": args.task, "demos": args.demos, "method": method + suffix, "seed": args.seed, "rev": rev,
-                     "step": step}
+                     "train_steps": args.steps, "step": step}
             if tuple(ident.values()) in done:
                 print(f"{ident['method']} @ {rev} step {step}: already in {curves.name}, skipped", flush=True)
                 continue
@@ -185,7 +186,7 @@ def main(argv: list[str] | None = None) -> None:
             n, success = int(overall["n_episodes"]), float(overall["pc_success"]) / 100
             lo, hi = wilson_interval(success * n, n)
             log = logged.get(step, {})
-            row = {**ident, "train_steps": args.steps, "train_wall_s": log.get("train_wall_s"),
+            row = {**ident, "train_wall_s": log.get("train_wall_s"),
                    "eval_wall_s": round(eval_wall, 1), "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
                    **{k: log.get(k) for k in ("loss", "keypose_error_m", "loss_high", "loss_low")}}
             with curves.open("a") as f:  # appended only once the row is complete

@@ -323,19 +323,21 @@ def plot_learning_curves(rows: Sequence[dict], out_png: str | Path, title: str |
 
     Args:
         rows: ``benchmarks/learning_curve.py`` rows (``task``, ``method``, ``rev``, ``step``, ``train_wall_s``,
-            ``success``, ``ci_low``, ``ci_high``, ``keypose_error_m``); one line per ``(task, demos, method, seed,
-            rev)``.
+            ``success``, ``ci_low``, ``ci_high``, ``keypose_error_m``, optionally ``train_steps``); one line per
+            ``(task, demos, method, seed, rev, train_steps)``.
     Returns the PNG path.
     """
     curves: dict[tuple, list[dict]] = {}
     for r in rows:
-        curves.setdefault((r["task"], r["demos"], r["method"], r["seed"], r.get("rev", "")), []).append(r)
+        key = (r["task"], r["demos"], r["method"], r["seed"], r.get("rev", ""), r.get("train_steps") or 0)
+        curves.setdefault(key, []).append(r)
     if not curves:
         raise ValueError("no learning-curve rows to plot")
     fig, axes = _figure(2, 2)
-    for (task, demos, method, seed, rev), pts in sorted(curves.items()):
+    for (task, demos, method, seed, rev, train_steps), pts in sorted(curves.items()):
         pts = sorted(pts, key=lambda r: r["step"])
-        label = f"{task} ({demos} demos) {method} s{seed} @{rev}"
+        schedule = f" /{train_steps:,}" if train_steps else ""
+        label = f"{task} ({demos} demos) {method} s{seed} @{rev}{schedule}"
         for col, x_key in enumerate(("step", "train_wall_s")):
             xs = [r[x_key] / (60 if x_key == "train_wall_s" else 1) if r.get(x_key) is not None else float("nan")
                   for r in pts]
