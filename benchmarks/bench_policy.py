@@ -3,7 +3,8 @@
 Prints, for the CPU preset (lerobot_hep/configs/hep_cpu.json) and the paper config (HEPConfig defaults):
   voxelization ms for 4k / 16k / 64k points, training ms per sample (batch 16: what lerobot-train does per step:
   train(), forward, backward, gradient clipping, AdamW step),
-  inference ms per chunk with DDPM-100 and with the fast sampler (DDIM-10),
+  the high level alone (cloud -> keypose, batch 1) and inference ms per chunk with DDPM-100 and with the fast sampler
+  (DDIM-10),
 and the same training / inference figures for LeRobot's ``diffusion`` policy (its default network, one 120x160
 camera + 10-D state, no pretrained backbone download), measured in the same process, then the ratios.
 
@@ -111,6 +112,9 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool) -
     model.eval()
     cloud = random_cloud(1, config.num_points, config, device)
     states = torch.zeros(1, config.n_state_history, 10, device=device)
+    with torch.no_grad():  # the high level alone: voxels -> U-Net -> keypose, once per chunk
+        out["keypose_ms"] = 1e3 * timed(lambda: model.keypose(model.keypose_logits(cloud, states[:, -1])), repeats,
+                                        device)
     for name, sched, steps in (("ddpm100", "DDPM", 100), ("ddim10", "DDIM", 10)):
         fast = hep_config(preset, device, noise_scheduler_type=sched, num_inference_steps=steps)
         model.config, model.noise_scheduler = fast, make_noise_scheduler(fast)
@@ -187,8 +191,9 @@ def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device
                     raise RuntimeError(f"{name} imported lerobot_hep from {figures['source']}, not from {tree}")
                 runs[name].append(figures["hep_cpu"])
                 print(f"pair {i + 1}/{pairs} {name}: " + ", ".join(
-                    f"{k} {runs[name][-1][k]:.1f}" for k in ("train_ms_per_sample", "chunk_ddim10_ms")), flush=True)
-    keys = ("train_ms_per_sample", "chunk_ddim10_ms", "chunk_ddpm100_ms")
+                    f"{k} {runs[name][-1][k]:.1f}" for k in ("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms")),
+                      flush=True)
+    keys = ("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms", "chunk_ddpm100_ms")
     medians = {name: {k: statistics.median(r[k] for r in rows) for k in keys} for name, rows in runs.items()}
     base, this = medians[f"baseline {sha}"], medians["this tree"]
     print(f"\n[HEP CPU preset, median of {pairs} alternating pairs, torch threads={torch.get_num_threads()}]")
