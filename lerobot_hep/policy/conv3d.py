@@ -13,9 +13,9 @@ A training step of the CPU preset runs about 1.3 times as fast with it (``benchm
 
 Without gradients (inference), one more CPU detail: PyTorch's dispatch sends a 3-D convolution of a single sample
 to its native im2col kernel instead of oneDNN unless ``C * D * H`` exceeds 20,480, and on the policy's grids that
-kernel is 2-3 times slower than oneDNN's (16 channels on 16^3: 8.7 against 2.6 ms on one core). Planning one
-observation at a time (a robot; ``bench_policy.py``'s chunk latency) is that case, so :func:`conv3d` calls oneDNN
-directly without gradients.
+kernel is 2-3 times slower than oneDNN's. Planning one observation at a time (a robot; ``bench_policy.py``'s chunk
+latency) is that case, so :func:`conv3d` calls oneDNN directly without gradients: the CPU preset's high level then
+runs about 2.5 times as fast at batch 1 (``bench_policy.py --baseline``, ``keypose_ms``).
 
 Values agree with PyTorch's to float rounding (tests compare them), so equivariance and checkpoints are untouched;
 CUDA and other convolution settings (padding modes, strides, dilation, groups) use escnn's own path.
