@@ -1,6 +1,6 @@
 """The README's main job: simulated demos -> HEP (CPU preset) -> lerobot-eval -> success rate.
 
-    python -m lerobot_hep.quickstart [--task reach_target] [--episodes 30] [--steps 1500] [--eval-episodes 20]
+    python -m lerobot_hep.quickstart [--task reach_target] [--episodes 30] [--steps 1000] [--eval-episodes 20]
 
 Each stage runs LeRobot's (or this project's) own command line, so the quickstart is also a worked example of the
 commands a user types. Every stage is resumable: a finished stage is skipped on a rerun, an interrupted training
@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", default="reach_target")
     parser.add_argument("--episodes", type=int, default=30, help="expert demonstrations to generate")
-    parser.add_argument("--steps", type=int, default=1500, help="training steps (batch 16)")
+    parser.add_argument("--steps", type=int, default=1000, help="training steps (batch 16)")
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--eval-batch-size", type=int, default=2,
                         help="parallel lerobot-eval envs (a batch runs until its slowest episode ends)")
