@@ -34,31 +34,27 @@ import argparse
 import json
 import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 from lerobot_hep.commands import eval_command, resume_command, run_stage, train_command
 from lerobot_hep.envs.suites import suite_of
-from run_grid import EVAL_ARGS, EVAL_BATCH_SIZE, EVAL_SEED0, METHODS, demos_dataset, load_rows, method_args
+from run_grid import EVAL_ARGS, EVAL_BATCH_SIZE, EVAL_SEED0, METHODS, REPO, demos_dataset, git, load_rows, method_args
 
-REPO = Path(__file__).resolve().parents[1]
 KEY = ("task", "demos", "method", "seed", "rev", "train_steps", "step")
 
 
 def checkout(out: Path, rev: str | None) -> tuple[Path, str]:
     """The source tree to run (this checkout, or a worktree of ``rev``) and the row's ``rev`` label: a short commit
     hash, with ``+dirty`` for a checkout whose package or presets differ from its commit."""
-    git = lambda *a: subprocess.run(["git", "-C", str(REPO), *a], check=True, capture_output=True,  # noqa: E731
-                                    text=True).stdout.strip()
     sha = git("rev-parse", "--short", rev or "HEAD")
     if rev is None:
         return REPO, sha + ("+dirty" if git("status", "--porcelain", "lerobot_hep", "configs") else "")
     tree = out / "worktrees" / sha
     if not (tree / "lerobot_hep").is_dir():
         tree.parent.mkdir(parents=True, exist_ok=True)
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--force", "--detach", str(tree), sha], check=True)
+        git("worktree", "add", "--force", "--detach", str(tree), sha)
     return tree, sha
 
 

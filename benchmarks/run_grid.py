@@ -175,14 +175,16 @@ def curve_grid_rows(path: Path) -> list[dict]:
     return list(rows.values())
 
 
+def git(*args: str, check: bool = True) -> str:
+    """``git -C <this repository> *args``: its stripped output; with ``check=False`` "" where git fails."""
+    done = subprocess.run(["git", "-C", str(REPO), *args], check=check, capture_output=True, text=True)
+    return done.stdout.strip() if done.returncode == 0 else ""
+
+
 @functools.cache
 def commit_time(rev: str | None) -> int:
     """Committer time (Unix seconds) of a row's ``rev`` (``+dirty`` ignored) in this repository; 0 if git has none."""
-    if not rev:
-        return 0
-    done = subprocess.run(["git", "-C", str(Path(__file__).resolve().parents[1]), "show", "-s", "--format=%ct",
-                           rev.split("+")[0], "--"], capture_output=True, text=True)
-    return int(done.stdout.strip() or 0) if done.returncode == 0 else 0
+    return int(git("show", "-s", "--format=%ct", rev.split("+")[0], "--", check=False) or 0) if rev else 0
 
 
 def all_rows(out: Path) -> list[dict]:

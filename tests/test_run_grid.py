@@ -117,10 +117,11 @@ def test_the_newest_commits_curve_is_the_grid_row(tmp_path):
     """A baseline curve of older code (``learning_curve.py --rev``) appended after today's does not replace it."""
     import subprocess
 
-    revs = subprocess.run(["git", "-C", str(Path(__file__).parents[1]), "log", "-2", "--format=%h %ct"],
-                          capture_output=True, text=True, check=True).stdout.split("\n")[:2]
-    (new, new_t), (old, old_t) = (line.split() for line in revs)
-    assert int(new_t) >= int(old_t) > 0 and run_grid.commit_time(new) == int(new_t)
+    log = subprocess.run(["git", "-C", str(Path(__file__).parents[1]), "log", "-50", "--format=%h %ct"],
+                         capture_output=True, text=True, check=True).stdout.split()
+    commits = list(zip(log[::2], map(int, log[1::2]), strict=True))
+    (new, new_t), (old, old_t) = commits[0], next(c for c in commits if c[1] < commits[0][1])  # an older second
+    assert run_grid.commit_time(new) == new_t and run_grid.commit_time(old) == old_t
     assert run_grid.commit_time("deadbee") == 0 and run_grid.commit_time(None) == 0
     later = {**curve("reach_target", "hep", 2000, 0.5, 1800.0), "rev": old}
     (tmp_path / "curves.jsonl").write_text("\n".join(json.dumps(r) for r in (
@@ -128,7 +129,7 @@ def test_the_newest_commits_curve_is_the_grid_row(tmp_path):
         {**curve("pick_lift", "hep", 2000, 0.3, 1900.0), "rev": "deadbee"},  # git does not know either:
         {**curve("pick_lift", "hep", 2000, 0.4, 1900.0), "rev": "deadbef"})))  # the later row wins
     rows = {r["task"]: r for r in run_grid.curve_grid_rows(tmp_path / "curves.jsonl")}
-    assert rows["reach_target"]["success"] == (0.5 if int(old_t) == int(new_t) else 0.9)
+    assert rows["reach_target"]["success"] == 0.9
     assert rows["pick_lift"]["success"] == 0.4
 
 
