@@ -9,12 +9,18 @@ folded back and projected to the pose field type: ``eps(g a, k, g o) = g eps(a, 
 
 ``group_order=1``: the trivial group, a plain conditional U-Net (Diffusion Policy's ``ConditionalUnet1D``) with
 linear input and output projections.
+
+CPU inference, where a chunk is ten denoiser calls on a batch of ``B * N`` short sequences, takes two shortcuts that
+keep the values (docs/design.md, "CPU speed: workarounds in escnn and PyTorch paths"): small 1-D convolutions run as
+one matrix product (:class:`Conv1d`), and :meth:`EquivariantConditionalUnet1D.plan` runs the whole forward as a
+frozen TorchScript graph, built per input shape and rebuilt when a weight changes.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -36,8 +42,48 @@ def pose_field_type(group: Group, layout: PoseLayout, copies: int = 1) -> enn.Fi
     return enn.FieldType(space, reps * copies)
 
 
+def _step_batch(timestep: Tensor | float | int, batch: int, device: torch.device) -> Tensor:
+    """``(batch,)`` diffusion steps from a scalar or a ``(batch,)`` tensor. A tensor passes through (``.to``), so a
+    trace records it as an input rather than a constant."""
+    step = timestep.to(device) if torch.is_tensor(timestep) else torch.tensor(timestep, device=device)
+    return step.expand(batch) if step.dim() == 0 else step
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # Diffusion Policy's conditional 1-D U-Net (Chi et al. 2023), written out (not imported from lerobot).
+
+GEMM_MAX_ROWS = 256  # output positions (batch x length) up to which a no-grad CPU conv1d runs as one matrix product
+
+
+def conv1d_as_matmul(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int = 1, padding: int = 0) -> Tensor:
+    """``F.conv1d(x, weight, bias, stride, padding)`` as one matrix product: ``(B, C_in, T)`` x ``(C_out, C_in, k)``
+    -> ``(B, C_out, T')``. The ``k`` taps are unfolded into the channels, ``(B T', C_in k) @ (C_in k, C_out)``."""
+    batch, channels = x.shape[:2]
+    k = weight.shape[-1]
+    taps = F.pad(x, (padding, padding)).unfold(2, k, stride)  # (B, C_in, T', k)
+    length = taps.shape[2]
+    taps = taps.transpose(1, 2).reshape(batch * length, channels * k)
+    flat_weight = weight.reshape(weight.shape[0], channels * k).t()
+    out = taps @ flat_weight if bias is None else torch.addmm(bias, taps, flat_weight)
+    return out.reshape(batch, length, -1).transpose(1, 2)
+
+
+class Conv1d(nn.Conv1d):
+    """``nn.Conv1d`` (same parameters) that runs small no-grad CPU convolutions through :func:`conv1d_as_matmul`.
+
+    oneDNN's 1-D convolution at sampling sizes (batch ``B * N`` of 4-8, length 5-20, 64-512 channels) spends most of
+    its time outside the arithmetic; the single matrix product is 1.1-1.6x as fast there and slower at training
+    batches, so only no-grad calls with at most :data:`GEMM_MAX_ROWS` output positions take it (zero padding, no
+    dilation, one group; the others are ``nn.Conv1d``'s).
+    """
+
+    def _conv_forward(self, input: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
+        (k,), (stride,), (pad,) = self.kernel_size, self.stride, self.padding
+        rows = input.shape[0] * ((input.shape[-1] + 2 * pad - k) // stride + 1)
+        if (torch.is_grad_enabled() or input.device.type != "cpu" or input.dim() != 3 or rows > GEMM_MAX_ROWS
+                or self.padding_mode != "zeros" or self.dilation != (1,) or self.groups != 1):
+            return super()._conv_forward(input, weight, bias)
+        return conv1d_as_matmul(input, weight, bias, stride, pad)
 
 
 class SinusoidalPosEmb(nn.Module):
@@ -59,7 +105,7 @@ class Conv1dBlock(nn.Sequential):
 
     def __init__(self, in_ch: int, out_ch: int, kernel_size: int, n_groups: int = 8) -> None:
         super().__init__(
-            nn.Conv1d(in_ch, out_ch, kernel_size, padding=kernel_size // 2),
+            Conv1d(in_ch, out_ch, kernel_size, padding=kernel_size // 2),
             nn.GroupNorm(n_groups, out_ch),
             nn.Mish(),
         )
@@ -75,7 +121,7 @@ class ConditionalResidualBlock1D(nn.Module):
         )
         self.out_ch = out_ch
         self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * out_ch))
-        self.residual = nn.Conv1d(in_ch, out_ch, 1) if in_ch != out_ch else nn.Identity()
+        self.residual = Conv1d(in_ch, out_ch, 1) if in_ch != out_ch else nn.Identity()
 
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:
         """``x (B, in_ch, T)``, ``cond (B, cond_dim)`` -> ``(B, out_ch, T)``."""
@@ -117,7 +163,7 @@ class ConditionalUnet1D(nn.Module):
             last = i == len(pairs) - 1
             self.down.append(
                 nn.ModuleList([block(d_in, d_out), block(d_out, d_out),
-                               nn.Identity() if last else nn.Conv1d(d_out, d_out, 3, stride=2, padding=1)])
+                               nn.Identity() if last else Conv1d(d_out, d_out, 3, stride=2, padding=1)])
             )
         self.mid = nn.ModuleList([block(dims[-1], dims[-1]), block(dims[-1], dims[-1])])
         self.up = nn.ModuleList()
@@ -127,7 +173,7 @@ class ConditionalUnet1D(nn.Module):
                 nn.ModuleList([block(2 * d_out, d_in), block(d_in, d_in), nn.ConvTranspose1d(d_in, d_in, 4, 2, 1)])
             )
         self.final = nn.Sequential(Conv1dBlock(down_dims[0], down_dims[0], kernel_size, n_groups),
-                                   nn.Conv1d(down_dims[0], input_dim, 1))
+                                   Conv1d(down_dims[0], input_dim, 1))
         self.downsampling = 2 ** (len(down_dims) - 1)
 
     def forward(self, sample: Tensor, timestep: Tensor, global_cond: Tensor) -> Tensor:
@@ -213,6 +259,12 @@ class EquivariantConditionalUnet1D(nn.Module):
         self.project = enn.Linear(self.act_type, self.pose_type)
         step = self.unet.downsampling
         self.padded_horizon = -(-self.horizon // step) * step
+        self._graphs: dict[tuple, torch.jit.ScriptModule] = {}  # plan()'s frozen graphs, by input shapes
+        self._graph_weights: tuple | None = None  # (storage, version) of every parameter and buffer they were built on
+
+    def _weight_tensors(self) -> Iterator[Tensor]:
+        yield from self.parameters()
+        yield from self.buffers()
 
     def _fold(self, x: Tensor) -> Tensor:
         """``(B, ..., F * N)`` regular fields -> ``(B * N, ..., F)``: group element into the batch."""
@@ -233,7 +285,8 @@ class EquivariantConditionalUnet1D(nn.Module):
         Args:
             sample: ``(B, T, layout.dim)`` noisy action chunk (``T == horizon``).
             timestep: ``(B,)`` or scalar diffusion step.
-            cond_poses: ``(B, n_cond_poses, layout.dim)`` conditioning poses (``None`` iff ``n_cond_poses == 0``).
+            cond_poses: ``(B, n_cond_poses, layout.dim)`` conditioning poses (``None`` or empty iff
+                ``n_cond_poses == 0``).
             obs_features: ``(B, obs_feature_fields * N)`` regular fields (field-major, group element minor).
 
         Returns:
@@ -242,9 +295,7 @@ class EquivariantConditionalUnet1D(nn.Module):
         B, T, D = sample.shape
         if T != self.horizon or D != self.layout.dim:
             raise ValueError(f"sample must be (B, {self.horizon}, {self.layout.dim}), got {tuple(sample.shape)}")
-        timestep = torch.as_tensor(timestep, device=sample.device)
-        if timestep.dim() == 0:
-            timestep = timestep.expand(B)
+        timestep = _step_batch(timestep, B, sample.device)
         act = self.lift_action(enn.GeometricTensor(sample.reshape(B * T, D), self.pose_type)).tensor
         act = self._fold(act.reshape(B, T, -1))  # (B N, T, act_fields)
         if self.padded_horizon > T:  # repeat the last step so the stride-2 levels line up, cropped below
@@ -257,3 +308,30 @@ class EquivariantConditionalUnet1D(nn.Module):
         out = self.unet(act, timestep.repeat_interleave(self.N), cond)[:, :T]
         out = self._unfold(out).reshape(B * T, -1)
         return self.project(enn.GeometricTensor(out, self.act_type)).tensor.reshape(B, T, D)
+
+    def plan(self, sample: Tensor, timestep: Tensor | float | int, cond_poses: Tensor | None,
+             obs_features: Tensor) -> Tensor:
+        """:meth:`forward` for sampling: in eval mode without gradients, a frozen TorchScript graph of it.
+
+        A chunk calls the denoiser ten or more times on the same shapes, and on a CPU the eager forward's Python
+        (about 300 module and tensor calls) costs a third of each call. The graph is traced once per input shape and
+        rebuilt when any parameter or buffer changes (storage or version counter: optimizer steps, EMA updates,
+        ``load_state_dict``, ``.to()``); its values are :meth:`forward`'s to float rounding. In train mode or with
+        gradients enabled this is :meth:`forward`. Shapes and symmetry as :meth:`forward`.
+        """
+        if self.training or torch.is_grad_enabled():
+            return self(sample, timestep, cond_poses, obs_features)
+        B = sample.shape[0]
+        timestep = _step_batch(timestep, B, sample.device)
+        if cond_poses is None:
+            cond_poses = sample.new_zeros(B, 0, self.layout.dim)
+        inputs = (sample, timestep, cond_poses, obs_features)
+        weights = tuple((t.data_ptr(), t._version) for t in self._weight_tensors())
+        if weights != self._graph_weights:
+            self._graphs, self._graph_weights = {}, weights
+        key = tuple((t.shape, t.dtype, t.device) for t in inputs)
+        if key not in self._graphs:
+            with warnings.catch_warnings():  # the shape checks the tracer warns about are what the key fixes
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                self._graphs[key] = torch.jit.freeze(torch.jit.trace(self, inputs, check_trace=False))
+        return self._graphs[key](*inputs)

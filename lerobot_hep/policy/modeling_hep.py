@@ -504,6 +504,6 @@ class HEPModel(nn.Module):
         self.noise_scheduler.set_timesteps(c.num_inference_steps or c.num_train_timesteps)
         for t in self.noise_scheduler.timesteps:
             steps = torch.full((shape[0],), int(t), device=cloud.device, dtype=torch.long)
-            pred = self.denoiser(sample, steps, cond_poses, obs_features)
+            pred = self.denoiser.plan(sample, steps, cond_poses, obs_features)
             sample = self.noise_scheduler.step(pred, t, sample).prev_sample
         return self.from_low_frame(sample, origin), keypose

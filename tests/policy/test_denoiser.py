@@ -1,11 +1,19 @@
-"""Equivariant conditional 1-D U-Net: C_N equivariance with fixed noise and step, horizons, ablations."""
+"""Equivariant conditional 1-D U-Net: C_N equivariance with fixed noise and step, horizons, ablations; the sampling
+shortcuts (matrix-product convolutions, frozen graphs) against the training path."""
 
 import math
 
 import pytest
 import torch
+import torch.nn.functional as F
 
-from lerobot_hep.policy.denoiser import ConditionalUnet1D, EquivariantConditionalUnet1D
+from lerobot_hep.policy.denoiser import (
+    GEMM_MAX_ROWS,
+    ConditionalUnet1D,
+    Conv1d,
+    EquivariantConditionalUnet1D,
+    conv1d_as_matmul,
+)
 from lerobot_hep.policy.geometry import POSE10, XYZ_GRIPPER
 
 DIMS = (16, 32, 64)
@@ -107,3 +115,77 @@ def test_batch_elements_are_independent_and_gradients_flow():
 def test_plain_unet_shapes():
     unet = ConditionalUnet1D(8, 5, down_dims=(16, 32), step_embed_dim=16)
     assert unet(torch.randn(2, 12, 8), torch.tensor([1, 2]), torch.randn(2, 5)).shape == (2, 12, 8)
+
+
+@pytest.mark.parametrize("cin,cout,k,stride,pad,length", [
+    (8, 16, 5, 1, 2, 20), (16, 16, 3, 2, 1, 10), (12, 6, 1, 1, 0, 5), (4, 4, 3, 2, 1, 7),
+])
+@pytest.mark.parametrize("bias", [True, False])
+def test_conv1d_as_matmul_is_conv1d(box, cin, cout, k, stride, pad, length, bias):
+    g = torch.Generator().manual_seed(0)
+    x, w = torch.randn(4, cin, length, generator=g), torch.randn(cout, cin, k, generator=g)
+    b = torch.randn(cout, generator=g) if bias else None
+    expect = F.conv1d(x, w, b, stride, pad)
+    got = conv1d_as_matmul(x, w, b, stride, pad)
+    assert got.shape == expect.shape and box.rel_err(got, expect) < 1e-5
+    # the check can fail: input channels or taps in the wrong order
+    assert box.rel_err(conv1d_as_matmul(x, w.roll(1, 1), b, stride, pad), expect) > 0.1
+    if k > 1:
+        assert box.rel_err(conv1d_as_matmul(x, w.flip(-1), b, stride, pad), expect) > 0.1
+
+
+def test_conv1d_module_agrees_on_both_paths(box):
+    """No grad and few rows: the matrix product; with gradients or many rows: nn.Conv1d. Same values."""
+    conv = Conv1d(8, 16, 5, padding=2)
+    for batch in (4, GEMM_MAX_ROWS):  # 4 * 20 rows, then over the limit
+        x = torch.randn(batch, 8, 20)
+        with torch.no_grad():
+            fast = conv(x)
+        assert box.rel_err(fast, F.conv1d(x, conv.weight, conv.bias, padding=2)) < 1e-5
+        assert box.rel_err(fast, conv(x).detach()) < 1e-5
+
+
+def test_plan_is_forward_on_the_training_path(box):
+    """The frozen graph gives the eager, gradient-enabled forward's values, for every step (an input, not a constant)
+    and every cached shape."""
+    model = _model(4)
+    sample, t, cond, obs = _inputs(4)
+    for step in (t, torch.tensor([5, 50, 90])):
+        with torch.no_grad():
+            planned = model.plan(sample, step, cond, obs)
+        assert box.rel_err(planned, model(sample, step, cond, obs).detach()) < 1e-5
+    assert len(model._graphs) == 1
+    with torch.no_grad():
+        single = model.plan(sample[:1], 17, cond[:1], obs[:1])
+    assert len(model._graphs) == 2
+    assert box.rel_err(single, model(sample[:1], 17, cond[:1], obs[:1]).detach()) < 1e-5
+
+
+def test_plan_follows_weight_changes(box):
+    """Optimizer-style in-place updates, EMA-style foreach updates and load_state_dict all reach the graph: it is
+    rebuilt, never stale."""
+    model = _model(4)
+    sample, t, cond, obs = _inputs(4)
+    with torch.no_grad():
+        before = model.plan(sample, t, cond, obs)
+        next(model.unet.parameters()).add_(0.5)
+        after = model.plan(sample, t, cond, obs)
+        assert box.rel_err(after, before) > 1e-3
+        assert box.rel_err(after, model(sample, t, cond, obs)) < 1e-5
+        torch._foreach_lerp_(list(model.parameters()), [torch.zeros_like(p) for p in model.parameters()], 0.1)
+        assert box.rel_err(model.plan(sample, t, cond, obs), model(sample, t, cond, obs)) < 1e-5
+        other = _model(4, mode="train")
+        torch._foreach_mul_(list(other.parameters()), 1.5)
+        other.eval()  # escnn expands its eval-mode filters, which the eval-mode state dict carries
+        model.load_state_dict(other.state_dict())
+        assert box.rel_err(model.plan(sample, t, cond, obs), other(sample, t, cond, obs)) < 1e-5
+
+
+def test_plan_without_condition_poses_and_in_train_mode(box):
+    model = _model(4, n_cond=0)
+    sample, t, _, obs = _inputs(4)
+    with torch.no_grad():
+        assert box.rel_err(model.plan(sample, t, None, obs), model(sample, t, None, obs)) < 1e-5
+        model.train()
+        model.plan(sample, t, None, obs)
+    assert len(model._graphs) == 1  # train mode runs the eager forward (no new graph)

@@ -123,6 +123,23 @@ def test_equivariance_check_can_fail(closed_loop_run):
     assert relative_error(actions_r, rotate_about_center(actions, 1)) > 1e-2
 
 
+def test_sampling_gives_the_training_path_actions(closed_loop_run):
+    """Without gradients a chunk is sampled through the frozen denoiser graph, matrix-product 1-D convolutions and
+    oneDNN 3-D convolutions; with gradients enabled, through the eager modules training runs. Same actions to 1e-4."""
+    model = closed_loop_run[0].planner
+    cloud, states = block_scenes()
+    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(3))
+    torch.manual_seed(0)
+    with torch.no_grad():
+        fast, fast_keypose = model.generate(cloud, states, noise=noise)
+    assert model.denoiser._graphs, "sampling did not go through the frozen graph"
+    torch.manual_seed(0)
+    with torch.enable_grad():
+        slow, slow_keypose = model.generate(cloud, states, noise=noise)
+    assert torch.equal(fast_keypose, slow_keypose)
+    assert relative_error(fast, slow.detach()) < 1e-4
+
+
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("data") / "synthetic"
