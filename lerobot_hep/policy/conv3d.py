@@ -1,15 +1,19 @@
-"""escnn's ``R3Conv`` with a faster CPU backward pass: the same values, computed as two forward convolutions.
+"""escnn's ``R3Conv`` with faster CPU paths: the same values, computed by whichever kernels are faster here.
 
-On CPU, oneDNN computes the backward pass of ``conv3d`` on the policy's grids (16^3, a few dozen channels, batch 16)
-at 4-5 times the cost of the forward pass, about twice what its arithmetic needs. For a stride-1, undilated,
-ungrouped convolution both gradients are themselves convolutions that oneDNN's forward kernels run near peak:
+On CPU, oneDNN's backward pass of ``conv3d`` on the policy's grids (16^3, a few dozen channels, batch 16) costs 4-5
+times its forward pass on some CPUs and about 1.5 times on others. For a stride-1, undilated, ungrouped convolution
+both gradients are themselves convolutions that oneDNN's forward kernels run near peak:
 
 * ``grad_input  = conv_transpose3d(grad_output, weight)`` (the adjoint of the convolution);
 * ``grad_weight = conv3d(input^T, grad_output^T)^T``, ``^T`` swapping the batch and channel axes: the weight gradient
   correlates each input channel with each output channel over the batch and the grid, which is a convolution whose
   "batch" is the input channels and whose "kernel" is the output gradient.
 
-A training step of the CPU preset runs about 1.3 times as fast with it (``benchmarks/bench_policy.py --baseline``).
+Which backward is faster depends on the CPU: the CPU preset's training step ran about 1.3 times as fast with these
+forward-kernel gradients on one 2-core machine and about 1.3 times as slow on another (``benchmarks/bench_policy.py
+--baseline``). So :func:`conv3d` times both once per convolution shape, the first time it meets that shape with
+gradients (a few milliseconds each, about a second for a whole model), and keeps the faster
+(:func:`forward_gradients_faster`).
 
 Without gradients (inference), one more CPU detail: PyTorch's dispatch sends a 3-D convolution of a single sample
 to its native im2col kernel instead of oneDNN unless ``C * D * H`` exceeds 20,480, and on the policy's grids that
@@ -22,6 +26,8 @@ CUDA and other convolution settings (padding modes, strides, dilation, groups) u
 """
 
 from __future__ import annotations
+
+import time
 
 import torch
 import torch.nn.functional as F
@@ -52,16 +58,53 @@ class _Conv3dForwardGradients(torch.autograd.Function):
         return grad_x, grad_w, grad_b, None
 
 
+def conv3d_forward_gradients(x: Tensor, weight: Tensor, bias: Tensor | None, padding: tuple[int, int, int]) -> Tensor:
+    """``F.conv3d(x, weight, bias, padding=padding)`` (stride 1) whose backward pass runs as two forward
+    convolutions (module doc)."""
+    return _Conv3dForwardGradients.apply(x, weight, bias, padding)
+
+
+_FORWARD_GRADIENTS_FASTER: dict[tuple, bool] = {}  # per shape: whether conv3d_forward_gradients beat F.conv3d
+
+
+def forward_gradients_faster(x: Tensor, weight: Tensor, bias: Tensor | None, padding: tuple[int, int, int]) -> bool:
+    """Whether :func:`conv3d_forward_gradients` runs forward and backward faster than ``F.conv3d`` for these shapes on
+    this machine: timed once per shape (best of 3 each, on random tensors of the same shapes and ``requires_grad``
+    flags), then cached for the process."""
+    key = (tuple(x.shape), tuple(weight.shape), bias is not None, padding, x.dtype, x.requires_grad,
+           weight.requires_grad)
+    if key not in _FORWARD_GRADIENTS_FASTER:
+        inputs = [torch.randn(x.shape, dtype=x.dtype).requires_grad_(x.requires_grad),
+                  torch.randn(weight.shape, dtype=x.dtype).requires_grad_(weight.requires_grad),
+                  None if bias is None else torch.randn(bias.shape, dtype=x.dtype).requires_grad_(bias.requires_grad)]
+
+        def best_of_3(conv) -> float:
+            times = []
+            for _ in range(3):
+                start = time.perf_counter()
+                conv(*inputs, padding).sum().backward()
+                times.append(time.perf_counter() - start)
+            return min(times)
+
+        with torch.enable_grad():
+            native = best_of_3(lambda a, w, b, p: F.conv3d(a, w, b, padding=p))
+            _FORWARD_GRADIENTS_FASTER[key] = best_of_3(conv3d_forward_gradients) < native
+    return _FORWARD_GRADIENTS_FASTER[key]
+
+
 def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int | tuple[int, int, int] = 0) -> Tensor:
     """``F.conv3d`` with stride 1: ``(B, C_in, D, H, W)`` x ``(C_out, C_in, k, k, k)`` -> ``(B, C_out, D', H', W')``.
 
-    On CPU with gradients enabled the backward pass runs as two forward convolutions; without them, float32 inputs go
-    to oneDNN whatever their batch size (module doc). Otherwise this is ``F.conv3d``.
+    On CPU with gradients enabled the backward pass runs as two forward convolutions where that is faster on this
+    machine (:func:`forward_gradients_faster`); without gradients, float32 inputs go to oneDNN whatever their batch
+    size (module doc). Otherwise this is ``F.conv3d``.
     """
     pad = (padding,) * 3 if isinstance(padding, int) else tuple(padding)
     if x.device.type == "cpu":
         if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
-            return _Conv3dForwardGradients.apply(x, weight, bias, pad)
+            if forward_gradients_faster(x, weight, bias, pad):
+                return conv3d_forward_gradients(x, weight, bias, pad)
+            return F.conv3d(x, weight, bias, padding=pad)
         if x.dtype == torch.float32 and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled:
             return torch.mkldnn_convolution(x, weight, bias, pad, (1, 1, 1), (1, 1, 1), 1)
     return F.conv3d(x, weight, bias, padding=pad)

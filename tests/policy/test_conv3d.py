@@ -1,4 +1,5 @@
-"""The CPU fast-backward convolution gives autograd's values: outputs, input, weight and bias gradients."""
+"""The CPU convolution paths give autograd's values: outputs, input, weight and bias gradients, whichever backward
+this machine's timing picks."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import torch.nn.functional as F
 from escnn import gspaces
 from escnn import nn as enn
 
-from lerobot_hep.policy.conv3d import R3Conv, conv3d
+from lerobot_hep.policy import conv3d as conv3d_module
+from lerobot_hep.policy.conv3d import R3Conv, conv3d, conv3d_forward_gradients, forward_gradients_faster
 
 
 def _grads(fn, x, weight, bias, grad_out):
@@ -26,11 +28,24 @@ def test_conv3d_matches_autograd(kernel, padding, grid):
     bias = torch.randn(7, generator=g)
     out_side = grid + 2 * padding - kernel + 1
     grad_out = torch.randn(3, 7, out_side, out_side, out_side, generator=g)
-    ours = _grads(lambda a, w, b: conv3d(a, w, b, padding), x, weight, bias, grad_out)
     ref = _grads(lambda a, w, b: F.conv3d(a, w, b, padding=padding), x, weight, bias, grad_out)
-    for name, a, b in zip(("output", "grad_input", "grad_weight", "grad_bias"), ours, ref, strict=True):
-        assert a.shape == b.shape, name
-        assert torch.allclose(a, b, rtol=1e-4, atol=1e-4 * b.abs().max().item()), name
+    pad = (padding,) * 3
+    for fn in (lambda a, w, b: conv3d_forward_gradients(a, w, b, pad), lambda a, w, b: conv3d(a, w, b, padding)):
+        ours = _grads(fn, x, weight, bias, grad_out)
+        for name, a, b in zip(("output", "grad_input", "grad_weight", "grad_bias"), ours, ref, strict=True):
+            assert a.shape == b.shape, name
+            assert torch.allclose(a, b, rtol=1e-4, atol=1e-4 * b.abs().max().item()), name
+
+
+def test_the_backward_choice_is_timed_once_per_shape(monkeypatch):
+    monkeypatch.setattr(conv3d_module, "_FORWARD_GRADIENTS_FASTER", {})
+    x = torch.randn(2, 4, 6, 6, 6, requires_grad=True)
+    weight, bias = torch.randn(3, 4, 3, 3, 3, requires_grad=True), torch.randn(3, requires_grad=True)
+    choice = forward_gradients_faster(x, weight, bias, (1, 1, 1))
+    assert isinstance(choice, bool) and len(conv3d_module._FORWARD_GRADIENTS_FASTER) == 1
+    conv3d(x, weight, bias, 1).sum().backward()  # same shapes: no second timing
+    conv3d(x[:1], weight, bias, 1).sum().backward()  # a new batch size is a new shape
+    assert len(conv3d_module._FORWARD_GRADIENTS_FASTER) == 2
 
 
 @pytest.mark.parametrize("batch", [1, 2])
