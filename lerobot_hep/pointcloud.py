@@ -147,29 +147,28 @@ def crop_to_workspace(points: Tensor, bounds_min, bounds_max) -> Tensor:
 def farthest_point_sampling(xyz: Tensor, num_points: int, generator: torch.Generator | None = None) -> Tensor:
     """Indices (..., num_points) of a farthest-point subset of ``xyz`` (..., M, 3), batched over leading dims.
 
-    Starts from a random point (``generator``), then repeatedly takes the point farthest from the chosen set.
-    The greedy loop is inherently sequential, so it runs in NumPy on per-axis arrays with preallocated buffers:
-    per-iteration overhead, not arithmetic, dominates at these sizes, and NumPy's is about 7x lower than torch's
-    (4,096 -> 1,024 points: 9 ms instead of 63 ms, same indices). Requires ``num_points <= M``.
+    Starts from a random point (``generator``), then repeatedly takes the point farthest from the chosen set. The
+    greedy loop is inherently sequential and its per-iteration overhead, not arithmetic, dominates at these sizes,
+    so it runs in NumPy (about 7x less overhead per call than torch) with few calls per iteration: squared distances
+    to the newest point as ``|p|^2 - 2 p.q + |q|^2``, one matrix-vector product (4,096 -> 1,024 points: about 8 ms).
+    Requires ``num_points <= M``. Translating or rotating the cloud keeps the choice up to float rounding ties.
     """
     *batch, m, _ = xyz.shape
     if num_points > m:
         raise ValueError(f"farthest_point_sampling: asked for {num_points} points from a cloud of {m}")
-    flat = xyz.detach().reshape(-1, m, 3).cpu().numpy()
+    flat = xyz.detach().reshape(-1, m, 3).cpu().to(torch.float32).numpy()
     starts = torch.randint(m, (flat.shape[0],), generator=generator).tolist()
     out = np.empty((flat.shape[0], num_points), dtype=np.int64)
     for b, (pts, i) in enumerate(zip(flat, starts, strict=True)):
-        axes = [np.ascontiguousarray(pts[:, k]) for k in range(3)]
-        min_d = np.full(m, np.inf, dtype=pts.dtype)
-        d, tmp = np.empty_like(min_d), np.empty_like(min_d)
+        pts = pts - pts.mean(0)  # centred: smaller norms, less cancellation in the expansion
+        norms = np.einsum("ij,ij->i", pts, pts)
+        min_d = np.full(m, np.inf, dtype=np.float32)
+        d = np.empty_like(min_d)
         for k in range(num_points):
             out[b, k] = i
-            np.subtract(axes[0], axes[0][i], out=d)
-            np.multiply(d, d, out=d)
-            for axis in axes[1:]:
-                np.subtract(axis, axis[i], out=tmp)
-                np.multiply(tmp, tmp, out=tmp)
-                d += tmp
+            np.dot(pts, pts[i] * np.float32(-2.0), out=d)
+            d += norms
+            d += norms[i]
             np.minimum(min_d, d, out=min_d)
             i = int(min_d.argmax())
     return torch.from_numpy(out).to(xyz.device).reshape(*batch, num_points)

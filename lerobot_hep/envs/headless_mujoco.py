@@ -28,7 +28,10 @@ class RendererCache:
     """``mujoco.Renderer`` objects of one model, one per image size ``(H, W)``, made on first use.
 
     Args:
-        model: the ``MjModel`` to render.
+        model: the ``MjModel`` to render. Its offscreen multisampling is switched off (``vis.quality.offsamples =
+            0``): :meth:`rgbd` reads colour and depth from one render pass, and a multisampled depth buffer resolves
+            to other values than the single-sample pass ``mujoco.Renderer`` draws for depth (so RGB has no
+            anti-aliasing; depth is what ``mujoco.Renderer`` gives).
         configure: called with each new renderer (e.g. to switch scene flags such as shadows off).
 
     ``close()`` frees every context; it also runs at interpreter exit, before mujoco's EGL teardown (which would
@@ -36,6 +39,7 @@ class RendererCache:
     """
 
     def __init__(self, model, configure: Callable[[mujoco.Renderer], None] | None = None):
+        model.vis.quality.offsamples = 0  # before any renderer (and its framebuffer) is made
         self.model = model
         self._configure = configure
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
@@ -60,14 +64,30 @@ class RendererCache:
         return renderer.render().copy()
 
     def rgbd(self, data, camera: str, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-        """RGB (H, W, 3) uint8 and metric planar depth (H, W) float32 of ``camera``, from one scene update."""
+        """RGB (H, W, 3) uint8 and metric planar depth (H, W) float32 of ``camera``, from one render pass.
+
+        ``mujoco.Renderer`` renders twice for these (colour, then depth with reflections and skybox off); reading
+        both buffers of one pass gives the same images at about half the cost (tests compare them), except that
+        where a skybox is drawn, background pixels read its distance (tens of metres) instead of the far plane's.
+        Depth is converted from the reversed-Z buffer as ``mujoco.Renderer`` does for a perspective camera.
+        """
         renderer = self.get(size)
         renderer.update_scene(data, camera=camera)
-        rgb = renderer.render().copy()
-        renderer.enable_depth_rendering()
-        depth = renderer.render().astype(np.float32)
-        renderer.disable_depth_rendering()
-        return rgb, depth
+        if renderer.scene.camera[0].orthographic:
+            raise ValueError(f"camera {camera!r} is orthographic: rgbd() back-projects perspective cameras only")
+        rgb = np.empty((renderer.height, renderer.width, 3), dtype=np.uint8)
+        zbuffer = np.empty((renderer.height, renderer.width), dtype=np.float32)
+        if renderer._gl_context:
+            renderer._gl_context.make_current()
+        mujoco.mjr_render(renderer._rect, renderer.scene, renderer._mjr_context)
+        mujoco.mjr_readPixels(rgb, zbuffer, renderer._rect, renderer._mjr_context)
+        extent = self.model.stat.extent
+        near, far = np.float32(self.model.vis.map.znear * extent), np.float32(self.model.vis.map.zfar * extent)
+        # mujoco.Renderer's conversion: float32 frustum coefficients, reversed Z, the division in float64
+        c = np.float32(-0.5) * (-(far + near) / (far - near)) - np.float32(0.5)
+        d = np.float32(-0.5) * (-(np.float32(2) * far * near) / (far - near))
+        depth = (d / (zbuffer.astype(np.float64) + c)).astype(np.float32)
+        return np.flipud(rgb).copy(), np.flipud(depth).copy()  # GL rows run bottom-up
 
     def close(self) -> None:
         """Free the GL contexts (the cache makes new ones if used again)."""

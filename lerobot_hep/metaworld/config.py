@@ -34,7 +34,7 @@ class HEPMetaWorldEnvConfig(PointCloudEnvConfig):
     observation_width: int = C.DEFAULT_IMAGE_SIZE[1]
     cameras: str = ",".join(C.CAMERAS)
     pixel_cameras: str = ",".join(C.PIXEL_CAMERAS)
-    fast_render: bool = True  # no shadows, reflections, skybox or anti-aliasing (depth is unaffected)
+    fast_render: bool = True  # no shadows, reflections or skybox (the cloud's geometry is unaffected)
 
     def __post_init__(self):
         for cam in [*camera_names(self.cameras), *camera_names(self.pixel_cameras)]:

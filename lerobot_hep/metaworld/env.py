@@ -31,8 +31,9 @@ class HEPMetaWorldEnv(PointCloudEnv):
 
     Args:
         task: Meta-World task name, e.g. ``"reach-v3"``.
-        fast_render: shadows, reflections, skybox and anti-aliasing off (about 10x faster RGB on CPU; the depth
-            and so the cloud's geometry are unchanged).
+        fast_render: shadows, reflections and skybox off (several times faster RGB on CPU; the cloud's geometry is
+            unchanged: with the skybox on, only background pixels far outside the workspace read other depths).
+            Every render is without anti-aliasing (``RendererCache``).
         **options: :class:`PointCloudEnv`'s (``num_points``, ``cameras`` from ``constants.ALL_CAMERAS``,
             ``pixel_cameras``, ``episode_length`` (default 500, Meta-World's ``max_path_length``), ...).
     """
@@ -80,8 +81,6 @@ class HEPMetaWorldEnv(PointCloudEnv):
                          mujoco.mjtRndFlag.mjRND_SKYBOX):
                 renderer.scene.flags[flag] = False
 
-        if self.fast_render:
-            self._raw.model.vis.quality.offsamples = 0  # before any renderer is made
         self._renderers = RendererCache(self._raw.model, configure=fast if self.fast_render else None)
 
     def _reset_world(self, seed: int) -> bool:

@@ -62,6 +62,21 @@ def test_crop_and_empty_cloud_error():
         sample_points(torch.zeros(0, 6), 16)
 
 
+def test_fps_is_the_exact_greedy_farthest_point_order():
+    """Against a float64 reference of the greedy rule (each pick is the point farthest from those already picked),
+    on a cloud the size the envs sample from, away from the origin (the expansion's rounding grows with the norms)."""
+    g = torch.Generator().manual_seed(0)
+    cloud = torch.rand(4096, 3, generator=g) * torch.tensor([0.8, 0.8, 0.5]) + torch.tensor([0.2, -0.4, 0.0])
+    idx = farthest_point_sampling(cloud, 512, torch.Generator().manual_seed(2))
+    pts = cloud.double()
+    expect = [int(idx[0])]
+    min_d = (pts - pts[expect[0]]).square().sum(-1)
+    for _ in range(511):
+        expect.append(int(min_d.argmax()))
+        min_d = torch.minimum(min_d, (pts - pts[expect[-1]]).square().sum(-1))
+    assert idx.tolist() == expect
+
+
 def test_fps_covers_clusters_and_is_reproducible():
     g = torch.Generator().manual_seed(0)
     # 1000 points in a tight cluster + 3 far outliers: FPS must pick all outliers, random sampling would not.

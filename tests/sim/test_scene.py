@@ -29,6 +29,23 @@ def test_headless_rgbd(reach_scene, small_image):
     assert 0.5 < depth[small_image[0] // 2, small_image[1] // 2] < 1.5
 
 
+def test_one_pass_rgbd_is_mujoco_renderers_two_passes(reach_scene):
+    """RendererCache.rgbd reads colour and depth from one render; mujoco.Renderer renders each on its own (depth with
+    segmentation flags). Same pixels, bit for bit, on every camera of a scene with objects in view."""
+    reach_scene.reset(3)
+    renderer = reach_scene._renderers.get(reach_scene.image_size)
+    for cam in reach_scene.cameras:
+        rgb, depth = reach_scene.render_rgbd(cam)
+        renderer.update_scene(reach_scene.data, camera=cam)
+        expect_rgb = renderer.render().copy()
+        renderer.enable_depth_rendering()
+        expect_depth = renderer.render().copy()
+        renderer.disable_depth_rendering()
+        assert np.array_equal(rgb, expect_rgb), cam
+        assert np.array_equal(depth, expect_depth), cam
+        assert np.isfinite(depth).all() and 0.2 < float(np.median(depth)) < 3.0
+
+
 def test_camera_to_base_projects_known_sphere(reach_scene):
     """The target sphere's centre, projected with K and the extrinsics, lands on red pixels at the right depth."""
     task = reach_scene.task
