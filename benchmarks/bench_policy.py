@@ -23,17 +23,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
+from baseline import print_ratios, run_alternating, write_figures
 from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.voxelize import voxelize
 from lerobot_hep.presets import preset_path
@@ -172,36 +169,12 @@ def bench_diffusion(device: str, batch: int, repeats: int, chunk_steps: tuple[in
 
 def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device: str) -> None:
     """Time the CPU preset on this tree and on ``rev``'s, alternating, and print the medians and the ratios."""
-    from learning_curve import checkout
-
-    repo = Path(__file__).resolve().parents[1]
-    baseline_tree, sha = checkout(repo / "benchmarks" / "results", rev)
-    trees = {"this tree": repo, f"baseline {sha}": baseline_tree}
-    runs: dict[str, list[dict]] = {name: [] for name in trees}
-    with tempfile.TemporaryDirectory() as tmp:
-        for i in range(pairs):
-            for name, tree in trees.items():
-                out = Path(tmp) / f"{i}_{sha if tree != repo else 'this'}.json"
-                env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")])}
-                subprocess.run([sys.executable, __file__, "--hep-cpu-only", "--device", device, "--batch", str(batch),
-                                "--repeats", str(repeats), "--json", str(out)], env=env, check=True,
-                               stdout=subprocess.DEVNULL)
-                figures = json.loads(out.read_text())
-                if Path(figures["source"]).resolve() != (tree / "lerobot_hep").resolve():
-                    raise RuntimeError(f"{name} imported lerobot_hep from {figures['source']}, not from {tree}")
-                runs[name].append(figures["hep_cpu"])
-                print(f"pair {i + 1}/{pairs} {name}: " + ", ".join(
-                    f"{k} {runs[name][-1][k]:.1f}" for k in ("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms")),
-                      flush=True)
+    sha, runs = run_alternating(__file__, rev, pairs, ["--hep-cpu-only", "--device", device, "--batch", str(batch),
+                                                       "--repeats", str(repeats)],
+                                summary=("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms"))
     keys = ("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms", "chunk_ddpm100_ms")
-    medians = {name: {k: statistics.median(r[k] for r in rows) for k in keys} for name, rows in runs.items()}
-    base, this = medians[f"baseline {sha}"], medians["this tree"]
-    print(f"\n[HEP CPU preset, median of {pairs} alternating pairs, torch threads={torch.get_num_threads()}]")
-    print(f"  {'':24s} {'baseline ' + sha:>16s} {'this tree':>12s} {'ratio':>8s}")
-    for k in keys:
-        print(f"  {k:24s} {base[k]:16.1f} {this[k]:12.1f} {base[k] / this[k]:8.2f}")
-    print(f"  {'train samples/s':24s} {1e3 / base[keys[0]]:16.1f} {1e3 / this[keys[0]]:12.1f} "
-          f"{base[keys[0]] / this[keys[0]]:8.2f}")
+    ratios = print_ratios(f"HEP CPU preset, torch threads={torch.get_num_threads()}", sha, runs, keys)
+    print(f"  train samples/s ratio        {ratios['train_ms_per_sample']:.2f}")
 
 
 def main() -> None:
@@ -236,11 +209,7 @@ def main() -> None:
         for key, value in results[name].items():
             print(f"  {key:28s} {value:12.2f}", flush=True)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        import lerobot_hep
-
-        args.json.write_text(json.dumps({"device": args.device, "source": str(Path(lerobot_hep.__file__).parent),
-                                         **results}, indent=2))
+        write_figures(args.json, results["hep_cpu"] if args.hep_cpu_only else {"device": args.device, **results})
     if args.hep_cpu_only:
         return
     base = results["diffusion"]

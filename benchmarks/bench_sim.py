@@ -3,7 +3,8 @@
     OMP_NUM_THREADS=2 python benchmarks/bench_sim.py [--seeds 50] [--tasks pick_lift,...] [--demo-episodes 6]
 
 Prints, per task: scripted-expert success over ``--seeds`` seeds (physics only, no rendering) and mean episode
-length; then env steps/s with full observations (3 RGB-D cameras 120x160 + 1024-point FPS cloud), point-cloud
+length; then env steps/s with full observations (3 RGB-D cameras 120x160 + 1024-point FPS cloud; ``bench_env.py``,
+which also compares with another commit), point-cloud
 frames/s (render + fuse + sample), and demo generation minutes per 100 episodes (``generate`` with ``--workers``).
 """
 
@@ -20,6 +21,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from bench_env import env_step_ms  # noqa: E402
 from lerobot_hep.sim.registration import TASK_NAMES  # noqa: E402
 
 
@@ -47,26 +49,20 @@ def expert_success(task_name: str, seeds: int) -> tuple[float, float, list[int]]
     return ok / seeds, float(np.mean(lengths)), failed
 
 
-def env_speed(task_name: str, steps: int = 60) -> tuple[float, float]:
-    from lerobot_hep.sim.env import HEPSimEnv
+def point_cloud_fps(task_name: str, frames: int = 20) -> float:
+    """Fused point clouds per second (3 RGB-D renders, back-projection, crop, 1,024-point FPS)."""
+    from lerobot_hep.sim.scene import UR5eScene
+    from lerobot_hep.sim.tasks import make_task
 
-    env = HEPSimEnv(task_name, terminate_on_success=False)
-    env.reset(seed=0)
-    expert = env.make_expert()
-    t = time.perf_counter()
-    for i in range(steps):
-        _, _, term, trunc, _ = env.step(expert.act())
-        if term or trunc:
-            env.reset(seed=i)
-            expert = env.make_expert()
-    env_sps = steps / (time.perf_counter() - t)
+    scene = UR5eScene(make_task(task_name))
+    scene.reset(0)
     g = torch.Generator().manual_seed(0)
     t = time.perf_counter()
-    for _ in range(20):
-        env.scene.point_cloud(1024, g)
-    pc_fps = 20 / (time.perf_counter() - t)
-    env.close()
-    return env_sps, pc_fps
+    for _ in range(frames):
+        scene.point_cloud(1024, g)
+    fps = frames / (time.perf_counter() - t)
+    scene.close()
+    return fps
 
 
 def demo_minutes_per_100(task_name: str, episodes: int, workers: int) -> float:
@@ -93,9 +89,8 @@ def main() -> None:
         t = time.perf_counter()
         rate, length, failed = expert_success(name, a.seeds)
         print(f"{name:14s} {rate * 100:14.0f}% {length:9.1f}  {failed}  ({time.perf_counter() - t:.0f} s)", flush=True)
-    sps, fps = env_speed(a.demo_task)
-    print(f"env steps/s (full obs, {a.demo_task}): {sps:.1f}")
-    print(f"point-cloud frames/s (3 cams 120x160 -> 1024 pts FPS): {fps:.1f}")
+    print(f"env steps/s (full obs, {a.demo_task}): {1e3 / env_step_ms(a.demo_task, 60):.1f}")
+    print(f"point-cloud frames/s (3 cams 120x160 -> 1024 pts FPS): {point_cloud_fps(a.demo_task):.1f}")
     if a.demo_episodes > 0:
         minutes = demo_minutes_per_100(a.demo_task, a.demo_episodes, a.workers)
         print(f"demo generation ({a.demo_task}, {a.workers} workers): {minutes:.1f} min per 100 episodes "
