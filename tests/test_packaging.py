@@ -71,3 +71,14 @@ def test_preset_workspace_boxes_are_their_suites():
         fields = json.loads(preset_path(preset).read_text())["policy"]
         box = tuple(tuple(fields.get(k, getattr(HEPConfig, k))) for k in ("workspace_min", "workspace_max"))
         assert box == expected, preset
+
+
+def test_the_presets_differ_only_in_their_suite():
+    """One set of learning settings for both suites: the Meta-World preset differs from the UR5e one only in its
+    action layout and workspace box."""
+    ur5e, metaworld = (json.loads(preset_path(name).read_text()) for name in ("hep_cpu", "hep_metaworld_cpu"))
+    suite_fields = {"action_layout", "workspace_min", "workspace_max"}
+    differ = {k for k in ur5e["policy"].keys() | metaworld["policy"].keys()
+              if ur5e["policy"].get(k) != metaworld["policy"].get(k)}
+    assert differ == suite_fields
+    assert {k: v for k, v in ur5e.items() if k != "policy"} == {k: v for k, v in metaworld.items() if k != "policy"}
