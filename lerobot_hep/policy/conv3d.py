@@ -12,8 +12,8 @@ both gradients are themselves convolutions that oneDNN's forward kernels run nea
 Which backward is faster depends on the CPU: the CPU preset's training step ran about 1.3 times as fast with these
 forward-kernel gradients on one 2-core machine and about 1.3 times as slow on another (``benchmarks/bench_policy.py
 --baseline``). So :func:`conv3d` times both once per convolution shape, the first time it meets that shape with
-gradients (a few milliseconds each, about a second for a whole model), and keeps the faster
-(:func:`forward_gradients_faster`).
+gradients, and keeps the faster (:func:`forward_gradients_faster`; the CPU preset's model has 9 such shapes, and its
+first training step takes about 1.5 s longer).
 
 Without gradients (inference), one more CPU detail: PyTorch's dispatch sends a 3-D convolution of a single sample
 to its native im2col kernel instead of oneDNN unless ``C * D * H`` exceeds 20,480, and on the policy's grids that
