@@ -29,7 +29,9 @@ DEFAULT_TASKS = "pick_lift,reach-v3"
 
 
 def gym_id(task: str) -> str:
-    """The task's gymnasium id (Meta-World's task names end in ``-v3``)."""
+    """The task's gymnasium id (Meta-World's task names end in ``-v3``). Spelled out here rather than taken from
+    ``lerobot_hep.envs.suites`` (``Suite.gym_id``) because ``--baseline`` runs this file on commits older than that
+    registry; the ids themselves are the same in both."""
     return f"hep_metaworld/{task}-v0" if task.endswith("-v3") else f"hep_sim/{task}-v0"
 
 

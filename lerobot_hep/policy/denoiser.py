@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -261,10 +261,21 @@ class EquivariantConditionalUnet1D(nn.Module):
         self.padded_horizon = -(-self.horizon // step) * step
         self._graphs: dict[tuple, torch.jit.ScriptModule] = {}  # plan()'s frozen graphs, by input shapes
         self._graph_weights: tuple | None = None  # (storage, version) of every parameter and buffer they were built on
+        self._weight_slots: list[tuple[dict, str]] | None = None  # where those tensors live, found once per mode
 
-    def _weight_tensors(self) -> Iterator[Tensor]:
-        yield from self.parameters()
-        yield from self.buffers()
+    def train(self, mode: bool = True) -> EquivariantConditionalUnet1D:
+        super().train(mode)  # escnn adds or drops its eval-mode buffers here
+        self._weight_slots = None
+        return self
+
+    def _weight_signature(self) -> tuple:
+        """``(storage, version)`` of every parameter and buffer, read from their modules' dicts: a module walk per
+        call would cost about 0.4 ms, a tenth of a sampling step."""
+        if self._weight_slots is None:
+            self._weight_slots = [(tensors, name) for module in self.modules()
+                                  for tensors in (module._parameters, module._buffers) for name in tensors]
+        return tuple((t.data_ptr(), t._version) for tensors, name in self._weight_slots
+                     if (t := tensors[name]) is not None)
 
     def _fold(self, x: Tensor) -> Tensor:
         """``(B, ..., F * N)`` regular fields -> ``(B * N, ..., F)``: group element into the batch."""
@@ -326,7 +337,7 @@ class EquivariantConditionalUnet1D(nn.Module):
         if cond_poses is None:
             cond_poses = sample.new_zeros(B, 0, self.layout.dim)
         inputs = (sample, timestep, cond_poses, obs_features)
-        weights = tuple((t.data_ptr(), t._version) for t in self._weight_tensors())
+        weights = self._weight_signature()
         if weights != self._graph_weights:
             self._graphs, self._graph_weights = {}, weights
         key = tuple((t.shape, t.dtype, t.device) for t in inputs)
