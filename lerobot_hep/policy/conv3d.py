@@ -34,6 +34,8 @@ import torch.nn.functional as F
 from escnn import nn as enn
 from torch import Tensor
 
+from .mixed_precision import Float32Expansion
+
 
 class _Conv3dForwardGradients(torch.autograd.Function):
     """``F.conv3d(x, weight, bias, padding=padding)`` (stride 1, no dilation, one group), gradients as convolutions."""
@@ -97,10 +99,11 @@ def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int |
 
     On CPU with gradients enabled the backward pass runs as two forward convolutions where that is faster on this
     machine (:func:`forward_gradients_faster`); without gradients, float32 inputs go to oneDNN whatever their batch
-    size (module doc). Otherwise this is ``F.conv3d``.
+    size (module doc). Otherwise, and under autocast (which casts ``F.conv3d``'s inputs itself), this is
+    ``F.conv3d``.
     """
     pad = (padding,) * 3 if isinstance(padding, int) else tuple(padding)
-    if x.device.type == "cpu":
+    if x.device.type == "cpu" and not torch.is_autocast_enabled("cpu"):
         if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
             if forward_gradients_faster(x, weight, bias, pad):
                 return conv3d_forward_gradients(x, weight, bias, pad)
@@ -110,8 +113,9 @@ def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int |
     return F.conv3d(x, weight, bias, padding=pad)
 
 
-class R3Conv(enn.R3Conv):
-    """``escnn.nn.R3Conv`` whose convolution is :func:`conv3d` (same filters, same values).
+class R3Conv(Float32Expansion, enn.R3Conv):
+    """``escnn.nn.R3Conv`` whose convolution is :func:`conv3d` (same filters, same values), and whose filter
+    expansion also works under bfloat16 autocast (:mod:`.mixed_precision`).
 
     Only the plain case is rerouted: zero padding, stride 1, no dilation, one group. As in escnn, eval mode convolves
     with the expanded filter and bias cached by ``eval()`` (``filter``, ``expanded_bias``).

@@ -30,6 +30,7 @@ from escnn.group import Group
 from torch import Tensor, nn
 
 from .geometry import PoseLayout
+from .mixed_precision import Linear
 from .stacked_voxel import check_group_order, planar_vector_reps
 
 
@@ -246,17 +247,17 @@ class EquivariantConditionalUnet1D(nn.Module):
 
         self.pose_type = pose_field_type(self.group, layout)
         self.act_type = enn.FieldType(space, act_fields * [regular])
-        self.lift_action = enn.SequentialModule(enn.Linear(self.pose_type, self.act_type), enn.ReLU(self.act_type))
+        self.lift_action = enn.SequentialModule(Linear(self.pose_type, self.act_type), enn.ReLU(self.act_type))
         if self.n_cond_poses > 0:
             self.cond_in_type = pose_field_type(self.group, layout, self.n_cond_poses)
             cond_type = enn.FieldType(space, cond_fields * [regular])
-            self.lift_cond = enn.SequentialModule(enn.Linear(self.cond_in_type, cond_type), enn.ReLU(cond_type))
+            self.lift_cond = enn.SequentialModule(Linear(self.cond_in_type, cond_type), enn.ReLU(cond_type))
         else:
             cond_fields, self.lift_cond = 0, None
         self.unet = ConditionalUnet1D(
             act_fields, self.obs_feature_fields + cond_fields, down_dims, step_embed_dim, kernel_size, n_groups
         )
-        self.project = enn.Linear(self.act_type, self.pose_type)
+        self.project = Linear(self.act_type, self.pose_type)
         step = self.unet.downsampling
         self.padded_horizon = -(-self.horizon // step) * step
         self._graphs: dict[tuple, torch.jit.ScriptModule] = {}  # plan()'s frozen graphs, by input shapes
@@ -327,10 +328,11 @@ class EquivariantConditionalUnet1D(nn.Module):
         A chunk calls the denoiser ten or more times on the same shapes, and on a CPU the eager forward's Python
         (about 300 module and tensor calls) costs a third of each call. The graph is traced once per input shape and
         rebuilt when any parameter or buffer changes (storage or version counter: optimizer steps, EMA updates,
-        ``load_state_dict``, ``.to()``); its values are :meth:`forward`'s to float rounding. In train mode or with
-        gradients enabled this is :meth:`forward`. Shapes and symmetry as :meth:`forward`.
+        ``load_state_dict``, ``.to()``); its values are :meth:`forward`'s to float rounding. In train mode, with
+        gradients enabled or under autocast (a trace would freeze autocast's casts into the graph) this is
+        :meth:`forward`. Shapes and symmetry as :meth:`forward`.
         """
-        if self.training or torch.is_grad_enabled():
+        if self.training or torch.is_grad_enabled() or torch.is_autocast_enabled(sample.device.type):
             return self(sample, timestep, cond_poses, obs_features)
         B = sample.shape[0]
         timestep = _step_batch(timestep, B, sample.device)

@@ -442,7 +442,7 @@ class HEPModel(nn.Module):
         around the continuous keypose (sigma in voxels): rotating or translating the scene moves it with the grid.
         """
         logits = self.keypose_logits(cloud, state)
-        loss = F.cross_entropy(logits.flatten(1), self.keypose_target(keypose))
+        loss = F.cross_entropy(logits.flatten(1).float(), self.keypose_target(keypose))  # float32 under autocast too
         with torch.no_grad():
             errors = (self.keypose(logits) - keypose).norm(dim=-1)
         return loss, errors
@@ -471,7 +471,7 @@ class HEPModel(nn.Module):
         steps = torch.randint(0, c.num_train_timesteps, (clean.shape[0],), device=clean.device)
         noisy = self.noise_scheduler.add_noise(clean, noise, steps)
         pred = self.denoiser(noisy, steps, cond_poses, obs_features)
-        return F.mse_loss(pred, noise if c.prediction_type == "epsilon" else clean)
+        return F.mse_loss(pred.float(), noise if c.prediction_type == "epsilon" else clean)
 
     def compute_loss(
         self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor

@@ -23,6 +23,7 @@ from escnn import nn as enn
 from escnn.group import Group, Representation
 from torch import Tensor, nn
 
+from .mixed_precision import Linear
 from .voxelize import VoxelizedCloud, xyz_grid_to_escnn
 
 
@@ -102,14 +103,14 @@ class StackedVoxelEncoder(nn.Module):
         self.out_type = enn.FieldType(self.gspace, out_fields * [self.gspace.regular_repr])
 
         if self.stacked:
-            self.point_layer1 = enn.SequentialModule(enn.Linear(self.in_type, hidden), enn.ReLU(hidden))
-            self.point_layer2 = enn.SequentialModule(enn.Linear(hidden + hidden, hidden), enn.ReLU(hidden))
-            self.head = enn.Linear(hidden, per_voxel)
+            self.point_layer1 = enn.SequentialModule(Linear(self.in_type, hidden), enn.ReLU(hidden))
+            self.point_layer2 = enn.SequentialModule(Linear(hidden + hidden, hidden), enn.ReLU(hidden))
+            self.head = Linear(hidden, per_voxel)
         else:
-            self.head = enn.Linear(self.in_type, per_voxel)
+            self.head = Linear(self.in_type, per_voxel)
 
     def point_inputs(self, cloud: VoxelizedCloud) -> Tensor:
-        """``(M, K, C)`` point features -> ``(M, K, 3 + extra)`` scaled inputs in ``in_type`` order (mask ignored)."""
+        """``(P, C)`` packed point features -> ``(P, 3 + extra)`` scaled inputs in ``in_type`` order."""
         feats = cloud.point_features
         if feats.shape[-1] != 3 + self.extra_channels:
             raise ValueError(f"expected {3 + self.extra_channels} point channels, got {feats.shape[-1]}")
@@ -117,21 +118,23 @@ class StackedVoxelEncoder(nn.Module):
         return torch.cat([feats[..., :3] * self._offset_scale.to(feats.dtype), feats[..., 3:]], dim=-1)
 
     def voxel_features(self, cloud: VoxelizedCloud) -> Tensor:
-        """``(M, out_fields * N)`` feature of every occupied voxel (field-major, group element minor)."""
+        """``(M, out_fields * N)`` feature of every occupied voxel (field-major, group element minor).
+
+        The point-wise layers run on the ``P`` packed points and the max over each voxel's points is a segment
+        reduction over their contiguous runs, so no padding slot is ever computed.
+        """
         x = self.point_inputs(cloud)
-        mask = cloud.point_mask
-        M, K, C = x.shape
-        if M == 0:  # no point in the grid (e.g. an empty local window above the keypose): all voxels empty
+        counts = cloud.points_per_voxel
+        if counts.numel() == 0:  # no point in the grid (e.g. an empty local window above the keypose): all empty
             return x.new_zeros(0, self.out_type.size)
         if not self.stacked:
-            w = mask.unsqueeze(-1).to(x.dtype)
-            count = w.sum(1).clamp_min(1.0)
-            mean = (x * w).sum(1) / count
-            return self.head(enn.GeometricTensor(torch.cat([mean, count / K], -1), self.in_type)).tensor
-        h = self.point_layer1(enn.GeometricTensor(x.reshape(M * K, C), self.in_type)).tensor.reshape(M, K, -1)
-        h = torch.cat([h, _masked_max(h, mask).unsqueeze(1).expand_as(h)], dim=-1)
-        h = self.point_layer2(enn.GeometricTensor(h.reshape(M * K, -1), self.point_layer2.in_type)).tensor
-        return self.head(enn.GeometricTensor(_masked_max(h.reshape(M, K, -1), mask), self.head.in_type)).tensor
+            mean = torch.segment_reduce(x, "mean", lengths=counts)
+            occupancy = (counts.to(x.dtype) / cloud.max_points_per_voxel).unsqueeze(-1)
+            return self.head(enn.GeometricTensor(torch.cat([mean, occupancy], -1), self.in_type)).tensor
+        h = self.point_layer1(enn.GeometricTensor(x, self.in_type)).tensor
+        h = torch.cat([h, _voxel_max(h, counts)[cloud.voxel_of_point]], dim=-1)
+        h = self.point_layer2(enn.GeometricTensor(h, self.point_layer2.in_type)).tensor
+        return self.head(enn.GeometricTensor(_voxel_max(h, counts), self.head.in_type)).tensor
 
     def forward(self, cloud: VoxelizedCloud) -> enn.GeometricTensor:
         """Voxelized cloud -> ``GeometricTensor`` ``(B, out_fields * N, G, G, G)`` of ``out_type``, escnn axis order
@@ -145,6 +148,8 @@ class StackedVoxelEncoder(nn.Module):
         return enn.GeometricTensor(xyz_grid_to_escnn(dense).contiguous(), self.out_type)
 
 
-def _masked_max(h: Tensor, mask: Tensor) -> Tensor:
-    """Max over dim 1 of ``(M, K, C)`` restricted to ``mask`` ``(M, K)`` (every row has a True entry)."""
-    return h.masked_fill(~mask.unsqueeze(-1), torch.finfo(h.dtype).min).amax(dim=1)
+def _voxel_max(h: Tensor, counts: Tensor) -> Tensor:
+    """``(P, C)`` point features, grouped in runs of ``counts`` ``(M,)`` (each >= 1) -> ``(M, C)`` max per run.
+
+    Permutation-invariant within a voxel; a max commutes with the regular representation's permutations."""
+    return torch.segment_reduce(h, "max", lengths=counts)

@@ -28,30 +28,43 @@ BoundsLike = Sequence[float] | Tensor
 
 @dataclass
 class VoxelizedCloud:
-    """Occupied voxels of a batch of point clouds, each with up to ``K`` of its points.
+    """Occupied voxels of a batch of point clouds, each with up to ``K`` of its points, packed point by point.
+
+    The points are stored flat (``P`` of them, grouped by voxel) rather than padded to ``(M, K)``: most occupied
+    voxels of a scene hold one or two points, so a padded layout would run the per-point network on several times
+    more rows than there are points.
 
     Attributes:
-        point_features: ``(M, K, C)``; per occupied voxel, up to ``K`` points: xyz offset to the voxel centre (metres,
-            3 entries) followed by the point's extra channels (e.g. rgb). Padding entries are zero.
-        point_mask: ``(M, K)`` bool, True where a real point sits (every voxel has at least one).
+        point_features: ``(P, C)``; the kept points, those of one voxel contiguous and voxels in ``voxel_coords``
+            order: xyz offset to the voxel centre (metres, 3 entries) followed by the point's extra channels (rgb).
+        points_per_voxel: ``(M,)`` long, how many points each voxel keeps (``1 .. K``); sums to ``P``.
         voxel_coords: ``(M, 4)`` long ``[batch, ix, iy, iz]``; rows sorted by ``(batch, ix, iy, iz)``.
         batch_size: ``B``.
         grid_size: ``G`` (cells per axis).
+        max_points_per_voxel: ``K``.
     """
 
     point_features: Tensor
-    point_mask: Tensor
+    points_per_voxel: Tensor
     voxel_coords: Tensor
     batch_size: int
     grid_size: int
+    max_points_per_voxel: int
+
+    @property
+    def voxel_of_point(self) -> Tensor:
+        """``(P,)`` long: the row of ``voxel_coords`` each point belongs to (non-decreasing)."""
+        counts = self.points_per_voxel
+        return torch.repeat_interleave(torch.arange(counts.numel(), device=counts.device), counts)
 
     def to(self, device) -> VoxelizedCloud:
         return VoxelizedCloud(
             self.point_features.to(device),
-            self.point_mask.to(device),
+            self.points_per_voxel.to(device),
             self.voxel_coords.to(device),
             self.batch_size,
             self.grid_size,
+            self.max_points_per_voxel,
         )
 
 
@@ -111,9 +124,10 @@ def voxelize(
         generator: RNG for the subset choice; must live on ``points.device``.
 
     Returns:
-        :class:`VoxelizedCloud` with ``M`` occupied voxels. Symmetry: rotating the scene by 90 degrees about the box's
-        vertical centre axis, or translating it by whole voxels, gives the same voxels at the mapped indices with
-        offsets rotated (resp. unchanged), as long as the content stays inside the box.
+        :class:`VoxelizedCloud` with ``M`` occupied voxels and their ``P <= M * K`` kept points. Symmetry: rotating
+        the scene by 90 degrees about the box's vertical centre axis, or translating it by whole voxels, gives the
+        same voxels at the mapped indices with offsets rotated (resp. unchanged), as long as the content stays
+        inside the box.
     """
     if points.dim() != 3 or points.shape[-1] < 3:
         raise ValueError(f"points must be (B, N, C>=3), got {tuple(points.shape)}")
@@ -145,22 +159,17 @@ def voxelize(
     flat_idx = flat_idx[order]
 
     voxel_keys, voxel_of_point, counts = torch.unique_consecutive(key, return_inverse=True, return_counts=True)
-    M = voxel_keys.numel()
     start = torch.cumsum(counts, 0) - counts
     rank = torch.arange(key.numel(), device=device) - start[voxel_of_point]
     sel = rank < K
 
-    centre = lo + (flat_idx.to(points.dtype) + 0.5) * size
-    feats = torch.cat([flat_points[:, :3] - centre, flat_points[:, 3:]], dim=-1)
-    point_features = points.new_zeros(M, K, C)
-    point_mask = torch.zeros(M, K, dtype=torch.bool, device=device)
-    point_features[voxel_of_point[sel], rank[sel]] = feats[sel]
-    point_mask[voxel_of_point[sel], rank[sel]] = True
+    centre = lo + (flat_idx[sel].to(points.dtype) + 0.5) * size
+    point_features = torch.cat([flat_points[sel, :3] - centre, flat_points[sel, 3:]], dim=-1)
 
     coords = torch.stack(
         [voxel_keys // G**3, (voxel_keys // G**2) % G, (voxel_keys // G) % G, voxel_keys % G], dim=-1
     )
-    return VoxelizedCloud(point_features, point_mask, coords, B, G)
+    return VoxelizedCloud(point_features, counts.clamp(max=K), coords, B, G, K)
 
 
 def xyz_grid_to_escnn(grid: Tensor) -> Tensor:

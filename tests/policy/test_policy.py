@@ -140,6 +140,43 @@ def test_sampling_gives_the_training_path_actions(closed_loop_run):
     assert relative_error(fast, slow.detach()) < 1e-4
 
 
+def test_bfloat16_autocast_trains_and_plans_close_to_float32(dataset, closed_loop_run):
+    """LeRobot's ``--policy.use_amp=true`` (bfloat16 autocast on a CPU): escnn's filter expansion stays float32
+    (``mixed_precision``), the losses and the sampled chunk and the keypose stay close to float32's,
+    and a rotated scene still gives the rotated chunk to bfloat16 precision."""
+    policy, _ = closed_loop_run
+    config = policy.config
+    ds, dl = loader(dataset, config)
+    pre, _ = make_hep_pre_post_processors(config, ds.meta.stats)
+    batch = pre(next(iter(dl)))
+    policy.train()
+    losses = {}
+    for amp in (False, True):
+        torch.manual_seed(0)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+            loss, info = policy.forward(batch)
+        policy.zero_grad()
+        loss.backward()
+        grads = [p.grad for p in policy.parameters() if p.grad is not None]
+        assert loss.dtype == torch.float32 and all(g.dtype == torch.float32 and g.isfinite().all() for g in grads)
+        losses[amp] = info
+    policy.zero_grad()
+    policy.eval()
+    for name in ("loss_high", "loss_low"):
+        assert math.isclose(losses[True][name], losses[False][name], rel_tol=0.05), (name, losses)
+
+    cloud, states = block_scenes()
+    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(1))
+    actions, keypose = run(policy, cloud, states, noise)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        actions_amp, keypose_amp = run(policy, cloud, states, noise)
+        actions_r, _ = run(policy, rotate_about_center(cloud, 1), rotate_about_center(states, 1),
+                           POSE10.rotate_z(noise, math.pi / 2))
+    assert keypose_amp.dtype == torch.float32 and float((keypose_amp - keypose).abs().max()) < 1e-3  # metres
+    assert actions_amp.dtype == torch.float32 and relative_error(actions_amp, actions) < 2e-2
+    assert relative_error(actions_r, rotate_about_center(actions_amp, 1)) < 2e-2
+
+
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("data") / "synthetic"

@@ -1,9 +1,10 @@
-"""Stacked-voxel encoder: T(3) x C4 equivariance of the feature grid, masks, ablations."""
+"""Stacked-voxel encoder: T(3) x C4 equivariance of the feature grid, per-voxel grouping, ablations."""
 
 import math
 
 import pytest
 import torch
+from escnn.nn import GeometricTensor
 
 from lerobot_hep.policy.stacked_voxel import StackedVoxelEncoder
 from lerobot_hep.policy.voxelize import escnn_grid_to_xyz, voxelize
@@ -77,21 +78,32 @@ def test_whole_voxel_translation_shifts_the_grid(box):
     assert box.rel_err(b, torch.roll(a, shift, dims=(2, 3, 4))) < 1e-5
 
 
-def test_empty_voxels_zero_and_padding_ignored(box):
-    enc = _encoder(box)
-    pts = box.make_cloud(1, 100, seed=3)
-    cloud = voxelize(pts, box.lo, box.hi, box.grid, 4)
-    cloud.point_features = cloud.point_features.float()
+@pytest.mark.parametrize("stacked", [True, False])
+def test_each_voxel_sees_its_own_points_and_empty_voxels_are_zero(box, stacked):
+    """The packed layout's grouping: a voxel's feature is the PointNet (or the mean, unstacked) of exactly the
+    cloud's points inside it, recomputed here voxel by voxel from the raw points; every other voxel is zero."""
+    enc = _encoder(box, stacked)
+    pts = box.make_cloud(1, 100, seed=3, lo=6, hi=10).float()  # a dense patch: many voxels hold several points
+    cloud = voxelize(pts, box.lo.float(), box.hi.float(), box.grid, 64)  # K large: no point dropped
+    assert cloud.points_per_voxel.max() > 1
     with torch.no_grad():
         out = escnn_grid_to_xyz(enc(cloud).tensor)
         occupied = torch.zeros(1, 16, 16, 16, dtype=torch.bool)
         occupied[tuple(cloud.voxel_coords.T)] = True
         assert (out.abs().sum(1)[~occupied] == 0).all() and (out.abs().sum(1)[occupied] > 0).all()
-        assert cloud.point_mask.sum(1).min() == 1 and (~cloud.point_mask).any()
-        junk = cloud.point_features.clone()
-        junk[~cloud.point_mask] = 100 * torch.randn(int((~cloud.point_mask).sum()), 6)
-        cloud.point_features = junk
-        assert torch.equal(escnn_grid_to_xyz(enc(cloud).tensor), out)
+        idx = torch.floor((pts[0, :, :3] - box.lo.float()) / box.voxel.float()).long()
+        for b, ix, iy, iz in cloud.voxel_coords[:: max(1, len(cloud.voxel_coords) // 12)].tolist():
+            inside = pts[0, (idx == torch.tensor([ix, iy, iz])).all(-1)]
+            centre = box.lo.float() + (torch.tensor([ix, iy, iz]) + 0.5) * box.voxel.float()
+            x = torch.cat([(inside[:, :3] - centre) / box.voxel.float(), inside[:, 3:]], -1)
+            if stacked:
+                h = enc.point_layer1(GeometricTensor(x, enc.in_type)).tensor
+                h = torch.cat([h, h.amax(0, keepdim=True).expand_as(h)], -1)
+                h = enc.point_layer2(GeometricTensor(h, enc.point_layer2.in_type)).tensor.amax(0, keepdim=True)
+            else:
+                h = torch.cat([x.mean(0, keepdim=True), torch.tensor([[len(inside) / 64]])], -1)
+            expect = enc.head(GeometricTensor(h, enc.head.in_type)).tensor[0]
+            assert torch.allclose(out[b, :, ix, iy, iz], expect, atol=1e-5)
 
 
 def test_trains_and_back_propagates(box):

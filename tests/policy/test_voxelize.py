@@ -18,11 +18,10 @@ from lerobot_hep.policy.voxelize import (
 
 def _points_of(cloud, box):
     """All kept points as absolute ``(P, 1 + C)`` rows ``[batch, x, y, z, rgb...]``, sorted (order-free compare)."""
-    centre = voxel_center(cloud.voxel_coords[:, 1:], box.lo, box.hi, box.grid)  # (M, 3)
+    voxel = cloud.voxel_of_point
     feats = cloud.point_features.clone()
-    feats[..., :3] += centre[:, None]
-    batch = cloud.voxel_coords[:, :1, None].expand(-1, feats.shape[1], 1).to(feats.dtype)
-    rows = torch.cat([batch, feats], -1)[cloud.point_mask]
+    feats[:, :3] += voxel_center(cloud.voxel_coords[voxel, 1:], box.lo, box.hi, box.grid)
+    rows = torch.cat([cloud.voxel_coords[voxel, :1].to(feats.dtype), feats], -1)
     return rows[torch.argsort(rows[:, 4])]  # red channel: random, unique, invariant
 
 
@@ -57,9 +56,9 @@ def test_offsets_colours_and_coords_reconstruct_points(box):
     pts = box.make_cloud(2, 200, seed=1)
     cloud = voxelize(pts, box.lo, box.hi, box.grid, max_points_per_voxel=64)
     assert cloud.batch_size == 2 and cloud.grid_size == box.grid
-    assert cloud.point_mask.sum() == 400  # K large: nothing capped
-    assert (cloud.point_features[..., :3].abs() <= box.voxel / 2 + 1e-12).all()
-    assert (cloud.point_features[~cloud.point_mask] == 0).all()
+    assert cloud.point_features.shape == (400, 6) and cloud.points_per_voxel.sum() == 400  # K large: none capped
+    assert cloud.max_points_per_voxel == 64 and cloud.points_per_voxel.min() >= 1
+    assert (cloud.point_features[:, :3].abs() <= box.voxel / 2 + 1e-12).all()
     rows = _points_of(cloud, box)
     ref = torch.cat([torch.arange(2).repeat_interleave(200)[:, None].double(), pts.reshape(-1, 6)], -1)
     assert torch.allclose(rows, ref[torch.argsort(ref[:, 4])], atol=1e-12)
@@ -76,11 +75,12 @@ def test_outside_and_invalid_points_are_dropped(box):
     valid = torch.ones(1, 60, dtype=torch.bool)
     valid[0, 20:30] = False
     cloud = voxelize(torch.cat([pts, outside], 1), box.lo, box.hi, box.grid, 64, valid_mask=valid)
-    assert cloud.point_mask.sum() == 40
+    assert len(cloud.point_features) == 40
     kept = _points_of(cloud, box)[:, 4]
     assert set(kept.tolist()) == set(pts[0, list(range(20)) + list(range(30, 50)), 3].tolist())
     empty = voxelize(outside, box.lo, box.hi, box.grid, 4)
-    assert empty.point_features.shape == (0, 4, 6) and empty.voxel_coords.shape == (0, 4)
+    assert empty.point_features.shape == (0, 6) and empty.voxel_coords.shape == (0, 4)
+    assert empty.points_per_voxel.shape == (0,) and empty.voxel_of_point.shape == (0,)
 
 
 def test_cap_keeps_a_random_subset(box):
@@ -90,7 +90,7 @@ def test_cap_keeps_a_random_subset(box):
     subsets = []
     for seed in (0, 0, 1):
         cloud = voxelize(pts, box.lo, box.hi, box.grid, 6, generator=torch.Generator().manual_seed(seed))
-        assert len(cloud.voxel_coords) == 1 and cloud.point_mask.sum() == 6
+        assert len(cloud.voxel_coords) == 1 and cloud.points_per_voxel.tolist() == [6]
         assert cloud.voxel_coords.tolist() == [[0, 3, 4, 5]]
         reds = _points_of(cloud, box)[:, 4]
         assert set(reds.tolist()) <= set(pts[0, :, 3].tolist())
@@ -108,18 +108,11 @@ def test_rotation_maps_voxels_and_rotates_offsets(box, k):
     rows_a = _points_of(a, box)
     rows_a[:, 1:4] = box.rotate(rows_a[None, :, 1:4], k)[0]
     assert torch.allclose(rows_a, _points_of(b, box), atol=1e-9)
-    # offsets rotate with the scene: voxel j of a -> the voxel of b at the mapped index
-    perm = torch.argsort(_key(_rotate_coords(a.voxel_coords, k, box.grid)))
-    off_a = a.point_features[perm][..., :3]
-    off_b = b.point_features[..., :3]
-    red_a, red_b = a.point_features[perm][..., 3], b.point_features[..., 3]
-    # points within a voxel come in random order: sort both by red (padding last)
-    ia = torch.argsort(red_a.masked_fill(~a.point_mask[perm], 9), dim=1)
-    ib = torch.argsort(red_b.masked_fill(~b.point_mask, 9), dim=1)
-    off_a = torch.take_along_dim(off_a, ia[..., None], 1)
-    off_b = torch.take_along_dim(off_b, ib[..., None], 1)
+    # offsets rotate with the scene: a point's offset in b is its offset in a, rotated (points matched by colour)
+    off_a = a.point_features[torch.argsort(a.point_features[:, 3])][:, :3]
+    off_b = b.point_features[torch.argsort(b.point_features[:, 3])][:, :3]
     c, s = round(math.cos(k * math.pi / 2)), round(math.sin(k * math.pi / 2))
-    rot = torch.stack([c * off_a[..., 0] - s * off_a[..., 1], s * off_a[..., 0] + c * off_a[..., 1], off_a[..., 2]], -1)
+    rot = torch.stack([c * off_a[:, 0] - s * off_a[:, 1], s * off_a[:, 0] + c * off_a[:, 1], off_a[:, 2]], -1)
     assert torch.allclose(rot, off_b, atol=1e-9)
 
 
@@ -142,7 +135,7 @@ def test_whole_voxel_translation(box):
     expect = a.voxel_coords.clone()
     expect[:, 1:] += shift
     assert torch.equal(_sorted_rows(expect), b.voxel_coords)
-    assert torch.allclose(a.point_features[..., 3:], b.point_features[..., 3:])  # same order: same keys, same RNG
+    assert torch.allclose(a.point_features[:, 3:], b.point_features[:, 3:])  # same order: same keys, same RNG
     ra, rb = _points_of(a, box), _points_of(b, box)
     assert torch.allclose(ra[:, 1:4] + shift * box.voxel, rb[:, 1:4], atol=1e-9)
 

@@ -1,0 +1,32 @@
+"""bfloat16 autocast for escnn layers: LeRobot's ``--policy.use_amp=true`` on HEP.
+
+``lerobot-train`` and ``lerobot-eval`` run a policy under ``torch.autocast`` when ``use_amp`` is set (bfloat16 on a
+CPU). escnn builds each equivariant layer's filter from its basis coefficients on every training forward
+(``expand_parameters``) and writes the expanded blocks into a float32 buffer; under autocast the einsum that
+computes a block returns bfloat16 and that write fails. The layers here expand their filters in float32 with
+autocast off; the convolution or linear map itself then runs under autocast like any PyTorch layer's (bfloat16
+inputs and filters, float32 parameters and gradients).
+
+The filters stay exactly equivariant (the basis expansion is float32 and the rounding of a filter to bfloat16
+commutes with the permutations of regular fields), but activations are rounded to 8 significant bits, so outputs
+of rotated inputs agree to about 1e-2 relative instead of 1e-5. On CPUs with AMX (Xeon 4th generation on) oneDNN
+runs bfloat16 3-D convolutions several times faster than float32; elsewhere bfloat16 can be slower:
+``benchmarks/bench_policy.py --amp`` measures both on the machine at hand.
+"""
+
+from __future__ import annotations
+
+import torch
+from escnn import nn as enn
+
+
+class Float32Expansion:
+    """Mixin for escnn modules with ``expand_parameters``: the expansion runs in float32 with autocast off."""
+
+    def expand_parameters(self):
+        with torch.autocast(self.weights.device.type, enabled=False):
+            return super().expand_parameters()
+
+
+class Linear(Float32Expansion, enn.Linear):
+    """``escnn.nn.Linear`` that works under bfloat16 autocast (module doc); the same values without it."""
