@@ -12,6 +12,7 @@ camera + 10-D state, no pretrained backbone download), measured in the same proc
     .venv/bin/python benchmarks/bench_policy.py --paper         # also the paper config (slow on a CPU)
     .venv/bin/python benchmarks/bench_policy.py --device cuda --paper
     .venv/bin/python benchmarks/bench_policy.py --baseline fb01b45    # HEP's CPU preset against that commit's code
+    .venv/bin/python benchmarks/bench_policy.py --amp           # also training under bfloat16 autocast (use_amp)
 
 ``--baseline REV`` checks ``REV`` out as a git worktree and times HEP's CPU preset on both trees in alternating
 subprocesses (``--pairs`` of them, each tree importing its own ``lerobot_hep``), then prints the medians and the
@@ -22,6 +23,7 @@ ratios hold even where the machine's absolute speed differs.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import statistics
 import time
@@ -30,7 +32,7 @@ from pathlib import Path
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
-from baseline import print_ratios, run_alternating, write_figures
+from baseline import THIS_TREE, print_ratios, run_alternating, write_figures
 from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.voxelize import voxelize
 from lerobot_hep.presets import preset_path
@@ -75,8 +77,17 @@ def hep_config(preset: str, device: str, **overrides) -> HEPConfig:
     )
 
 
-def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool) -> dict:
+def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool, amp: bool = False) -> dict:
+    """Figures of one config; ``amp``: also the training step under bfloat16 autocast (LeRobot's
+    ``--policy.use_amp=true``; HEP plans in float32 on a CPU either way), ``train_ms_per_sample_bf16``, timed after
+    the float32 step in the same process (a ``--baseline`` tree older than HEP's autocast support,
+    ``lerobot_hep.policy.mixed_precision``, is timed in float32 only)."""
     from lerobot_hep.policy.modeling_hep import HEPModel, make_noise_scheduler
+
+    amp = amp and importlib.util.find_spec("lerobot_hep.policy.mixed_precision") is not None
+
+    def autocast(enabled: bool):
+        return torch.autocast(device, dtype=torch.bfloat16, enabled=enabled)
 
     out: dict[str, float] = {}
     config = hep_config(preset, device)
@@ -97,15 +108,18 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool) -
         keypose = states[:, -1, :3]
         optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
 
-        def step():  # what lerobot-train's update_policy does around the policy
+        def step(amp: bool = False):  # what lerobot-train's update_policy does around the policy
             model.train()
-            high, low, _ = model.compute_loss(cloud, states, actions, keypose)
+            with autocast(amp):
+                high, low, _ = model.compute_loss(cloud, states, actions, keypose)
             (high + low).backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
             optimizer.step()
             optimizer.zero_grad()
 
-        out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
+        for suffix, enabled in (("", False), ("_bf16", True))[: 1 + amp]:
+            out[f"train_ms_per_sample{suffix}"] = 1e3 * timed(lambda e=enabled: step(e), max(1, repeats // 2),
+                                                              device) / batch
     model.eval()
     cloud = random_cloud(1, config.num_points, config, device)
     states = torch.zeros(1, config.n_state_history, 10, device=device)
@@ -167,14 +181,20 @@ def bench_diffusion(device: str, batch: int, repeats: int, chunk_steps: tuple[in
     return out
 
 
-def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device: str) -> None:
-    """Time the CPU preset on this tree and on ``rev``'s, alternating, and print the medians and the ratios."""
+def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device: str, amp: bool) -> None:
+    """Time the CPU preset on this tree and on ``rev``'s, alternating, and print the medians and the ratios; with
+    ``amp`` also this tree under bfloat16 autocast against the baseline in float32."""
     sha, runs = run_alternating(__file__, rev, pairs, ["--hep-cpu-only", "--device", device, "--batch", str(batch),
-                                                       "--repeats", str(repeats)],
+                                                       "--repeats", str(repeats), *(["--amp"] if amp else [])],
                                 summary=("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms"))
     keys = ("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms", "chunk_ddpm100_ms")
     ratios = print_ratios(f"HEP CPU preset, torch threads={torch.get_num_threads()}", sha, runs, keys)
     print(f"  train samples/s ratio        {ratios['train_ms_per_sample']:.2f}")
+    if amp:
+        base = statistics.median(r["train_ms_per_sample"] for r in runs[f"baseline {sha}"])
+        bf16 = statistics.median(r["train_ms_per_sample_bf16"] for r in runs[THIS_TREE])
+        print(f"  this tree under bfloat16 autocast: train_ms_per_sample {bf16:.1f}, ratio to the baseline's float32 "
+              f"{base / bf16:.2f}")
 
 
 def main() -> None:
@@ -188,15 +208,17 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="also write the figures here")
     parser.add_argument("--baseline", metavar="REV", help="compare HEP's CPU preset with this git revision's code")
     parser.add_argument("--pairs", type=int, default=3, help="alternating baseline/this-tree runs for --baseline")
+    parser.add_argument("--amp", action="store_true",
+                        help="also time HEP's CPU preset training under bfloat16 autocast (--policy.use_amp=true)")
     parser.add_argument("--hep-cpu-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.manual_seed(0)
     print(f"device={args.device} torch threads={torch.get_num_threads()}")
     if args.baseline:
-        return compare_with_baseline(args.baseline, args.pairs, args.batch, args.repeats, args.device)
+        return compare_with_baseline(args.baseline, args.pairs, args.batch, args.repeats, args.device, args.amp)
     steps = tuple(int(s) for s in args.diffusion_chunk_steps.split(","))
     runs = {
-        "hep_cpu": lambda: bench_hep("cpu", args.device, args.batch, args.repeats, train=True),
+        "hep_cpu": lambda: bench_hep("cpu", args.device, args.batch, args.repeats, train=True, amp=args.amp),
         **({"hep_paper": lambda: bench_hep("paper", args.device, args.batch, args.repeats, train=args.paper_train)}
            if args.paper else {}),
         **({} if args.hep_cpu_only else {"diffusion": lambda: bench_diffusion(args.device, args.batch, args.repeats,
@@ -208,6 +230,10 @@ def main() -> None:
         print(f"\n[{name}]", flush=True)
         for key, value in results[name].items():
             print(f"  {key:28s} {value:12.2f}", flush=True)
+    if "train_ms_per_sample_bf16" in results["hep_cpu"]:
+        hep = results["hep_cpu"]
+        print("\n[ratio: float32 / bfloat16 autocast, CPU preset (higher = autocast faster)]")
+        print(f"  train_ms_per_sample          {hep['train_ms_per_sample'] / hep['train_ms_per_sample_bf16']:12.2f}")
     if args.json:
         write_figures(args.json, results["hep_cpu"] if args.hep_cpu_only else {"device": args.device, **results})
     if args.hep_cpu_only:

@@ -27,13 +27,12 @@ CUDA and other convolution settings (padding modes, strides, dilation, groups) u
 
 from __future__ import annotations
 
-import time
-
 import torch
 import torch.nn.functional as F
 from escnn import nn as enn
 from torch import Tensor
 
+from .kernel_timing import fastest, random_like, signature
 from .mixed_precision import Float32Expansion
 
 
@@ -66,32 +65,15 @@ def conv3d_forward_gradients(x: Tensor, weight: Tensor, bias: Tensor | None, pad
     return _Conv3dForwardGradients.apply(x, weight, bias, padding)
 
 
-_FORWARD_GRADIENTS_FASTER: dict[tuple, bool] = {}  # per shape: whether conv3d_forward_gradients beat F.conv3d
-
-
 def forward_gradients_faster(x: Tensor, weight: Tensor, bias: Tensor | None, padding: tuple[int, int, int]) -> bool:
     """Whether :func:`conv3d_forward_gradients` runs forward and backward faster than ``F.conv3d`` for these shapes on
-    this machine: timed once per shape (best of 3 each, on random tensors of the same shapes and ``requires_grad``
-    flags), then cached for the process."""
-    key = (tuple(x.shape), tuple(weight.shape), bias is not None, padding, x.dtype, x.requires_grad,
-           weight.requires_grad)
-    if key not in _FORWARD_GRADIENTS_FASTER:
-        inputs = [torch.randn(x.shape, dtype=x.dtype).requires_grad_(x.requires_grad),
-                  torch.randn(weight.shape, dtype=x.dtype).requires_grad_(weight.requires_grad),
-                  None if bias is None else torch.randn(bias.shape, dtype=x.dtype).requires_grad_(bias.requires_grad)]
+    this machine (:func:`~.kernel_timing.fastest`: timed once per shape, then cached for the process)."""
 
-        def best_of_3(conv) -> float:
-            times = []
-            for _ in range(3):
-                start = time.perf_counter()
-                conv(*inputs, padding).sum().backward()
-                times.append(time.perf_counter() - start)
-            return min(times)
+    def candidates():
+        a, w, b = (random_like(t) for t in (x, weight, bias))
+        return [lambda: F.conv3d(a, w, b, padding=padding), lambda: conv3d_forward_gradients(a, w, b, padding)]
 
-        with torch.enable_grad():
-            native = best_of_3(lambda a, w, b, p: F.conv3d(a, w, b, padding=p))
-            _FORWARD_GRADIENTS_FASTER[key] = best_of_3(conv3d_forward_gradients) < native
-    return _FORWARD_GRADIENTS_FASTER[key]
+    return fastest(("conv3d", *signature(x, weight, bias), padding), candidates) == 1
 
 
 def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int | tuple[int, int, int] = 0) -> Tensor:

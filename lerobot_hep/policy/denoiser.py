@@ -30,6 +30,7 @@ from escnn.group import Group
 from torch import Tensor, nn
 
 from .geometry import PoseLayout
+from .kernel_timing import fastest, random_like, signature
 from .mixed_precision import Linear
 from .stacked_voxel import check_group_order, planar_vector_reps
 
@@ -70,21 +71,34 @@ def conv1d_as_matmul(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int
 
 
 class Conv1d(nn.Conv1d):
-    """``nn.Conv1d`` (same parameters) that runs small no-grad CPU convolutions through :func:`conv1d_as_matmul`.
+    """``nn.Conv1d`` (same parameters) that runs CPU convolutions through :func:`conv1d_as_matmul` where that is faster.
 
-    oneDNN's 1-D convolution at sampling sizes (batch ``B * N`` of 4-8, length 5-20, 64-512 channels) spends most of
-    its time outside the arithmetic; the single matrix product is 1.1-1.6x as fast there and slower at training
-    batches, so only no-grad calls with at most :data:`GEMM_MAX_ROWS` output positions take it (zero padding, no
-    dilation, one group; the others are ``nn.Conv1d``'s).
+    Without gradients (sampling: batch ``B * N`` of 4-8, length 5-20, 64-512 channels) oneDNN's 1-D convolution
+    spends most of its time outside the arithmetic, and the single matrix product is 1.1-1.6x as fast up to
+    :data:`GEMM_MAX_ROWS` output positions. With gradients (training batches) which is faster depends on the CPU and
+    on bfloat16 autocast (oneDNN's bfloat16 kernels for length-5 sequences ran at a quarter of the matrix product's
+    speed on a 2-core Xeon, its float32 ones faster than it), so each shape is timed once
+    (:func:`~.kernel_timing.fastest`). Zero padding, no dilation, one group; the others are ``nn.Conv1d``'s.
     """
 
     def _conv_forward(self, input: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
         (k,), (stride,), (pad,) = self.kernel_size, self.stride, self.padding
-        rows = input.shape[0] * ((input.shape[-1] + 2 * pad - k) // stride + 1)
-        if (torch.is_grad_enabled() or input.device.type != "cpu" or input.dim() != 3 or rows > GEMM_MAX_ROWS
-                or self.padding_mode != "zeros" or self.dilation != (1,) or self.groups != 1):
+        if (input.device.type != "cpu" or input.dim() != 3 or self.padding_mode != "zeros" or self.dilation != (1,)
+                or self.groups != 1):
             return super()._conv_forward(input, weight, bias)
-        return conv1d_as_matmul(input, weight, bias, stride, pad)
+        if not torch.is_grad_enabled():
+            rows = input.shape[0] * ((input.shape[-1] + 2 * pad - k) // stride + 1)
+            if rows > GEMM_MAX_ROWS:
+                return super()._conv_forward(input, weight, bias)
+            return conv1d_as_matmul(input, weight, bias, stride, pad)
+
+        def candidates():
+            x, w, b = (random_like(t) for t in (input, weight, bias))
+            return [lambda: F.conv1d(x, w, b, stride, pad), lambda: conv1d_as_matmul(x, w, b, stride, pad)]
+
+        if fastest(("conv1d", *signature(input, weight, bias), stride, pad), candidates) == 1:
+            return conv1d_as_matmul(input, weight, bias, stride, pad)
+        return super()._conv_forward(input, weight, bias)
 
 
 class SinusoidalPosEmb(nn.Module):

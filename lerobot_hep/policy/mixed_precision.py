@@ -10,11 +10,17 @@ inputs and filters, float32 parameters and gradients).
 The filters stay exactly equivariant (the basis expansion is float32 and the rounding of a filter to bfloat16
 commutes with the permutations of regular fields), but activations are rounded to 8 significant bits, so outputs
 of rotated inputs agree to about 1e-2 relative instead of 1e-5. On CPUs with AMX (Xeon 4th generation on) oneDNN
-runs bfloat16 3-D convolutions several times faster than float32; elsewhere bfloat16 can be slower:
-``benchmarks/bench_policy.py --amp`` measures both on the machine at hand.
+runs bfloat16 3-D convolutions of training batches several times faster than float32; elsewhere bfloat16 can be
+slower: ``benchmarks/bench_policy.py --amp`` measures both on the machine at hand.
+
+Planning on a CPU stays float32 even under autocast (:func:`float32_on_cpu`): at batch 1 the float32 paths (oneDNN
+called directly, the frozen denoiser graph) are faster than bfloat16's, and planning keeps its tested equality with
+the training path and its equivariance to 1e-5.
 """
 
 from __future__ import annotations
+
+import functools
 
 import torch
 from escnn import nn as enn
@@ -30,3 +36,14 @@ class Float32Expansion:
 
 class Linear(Float32Expansion, enn.Linear):
     """``escnn.nn.Linear`` that works under bfloat16 autocast (module doc); the same values without it."""
+
+
+def float32_on_cpu(method):
+    """Decorator: run ``method`` with CPU autocast off (module doc); CUDA autocast is left as it is."""
+
+    @functools.wraps(method)
+    def float32_method(*args, **kwargs):
+        with torch.autocast("cpu", enabled=False):
+            return method(*args, **kwargs)
+
+    return float32_method

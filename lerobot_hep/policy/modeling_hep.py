@@ -28,6 +28,7 @@ from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
 from .frame_transfer import frame_transfer, inverse_frame_transfer
 from .keyframes import KeyframeTable
+from .mixed_precision import float32_on_cpu
 from .module_hash import use_identity_hashing
 from .processor_hep import equivariant_normalization_stats
 from .stacked_voxel import StackedVoxelEncoder
@@ -117,6 +118,7 @@ class HEPPolicy(PreTrainedPolicy):
         return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), "keypose_error_m": keypose_error}
 
     @torch.no_grad()
+    @float32_on_cpu
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """``(B, n_action_steps, D)`` absolute actions (normalized gripper) for the observation in ``batch``.
 
@@ -140,11 +142,13 @@ class HEPPolicy(PreTrainedPolicy):
         return self._queues[ACTION].popleft()
 
     @torch.no_grad()
+    @float32_on_cpu
     def predict_keypose(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, 3)`` high-level keypose ``t_high`` in the robot-base frame (metres)."""
         return self.planner.keypose(self._keypose_logits(batch))
 
     @torch.no_grad()
+    @float32_on_cpu
     def keypose_heatmap(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, G, G, G)`` keypose probabilities over the workspace grid, indexed (x, y, z) (for visualization)."""
         return _heatmap(self._keypose_logits(batch))

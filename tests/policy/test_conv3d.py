@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from escnn import gspaces
 from escnn import nn as enn
 
-from lerobot_hep.policy import conv3d as conv3d_module
+from lerobot_hep.policy import kernel_timing
 from lerobot_hep.policy.conv3d import R3Conv, conv3d, conv3d_forward_gradients, forward_gradients_faster
 
 
@@ -38,14 +38,15 @@ def test_conv3d_matches_autograd(kernel, padding, grid):
 
 
 def test_the_backward_choice_is_timed_once_per_shape(monkeypatch):
-    monkeypatch.setattr(conv3d_module, "_FORWARD_GRADIENTS_FASTER", {})
+    monkeypatch.setattr(kernel_timing, "_CHOICES", {})
     x = torch.randn(2, 4, 6, 6, 6, requires_grad=True)
     weight, bias = torch.randn(3, 4, 3, 3, 3, requires_grad=True), torch.randn(3, requires_grad=True)
     choice = forward_gradients_faster(x, weight, bias, (1, 1, 1))
-    assert isinstance(choice, bool) and len(conv3d_module._FORWARD_GRADIENTS_FASTER) == 1
+    assert isinstance(choice, bool) and len(kernel_timing._CHOICES) == 1
     conv3d(x, weight, bias, 1).sum().backward()  # same shapes: no second timing
     conv3d(x[:1], weight, bias, 1).sum().backward()  # a new batch size is a new shape
-    assert len(conv3d_module._FORWARD_GRADIENTS_FASTER) == 2
+    assert len(kernel_timing._CHOICES) == 2
+    assert set(kernel_timing._CHOICES.values()) <= {0, 1}
 
 
 @pytest.mark.parametrize("batch", [1, 2])

@@ -7,6 +7,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from lerobot_hep.policy import denoiser as denoiser_module
 from lerobot_hep.policy.denoiser import (
     GEMM_MAX_ROWS,
     ConditionalUnet1D,
@@ -135,7 +136,7 @@ def test_conv1d_as_matmul_is_conv1d(box, cin, cout, k, stride, pad, length, bias
 
 
 def test_conv1d_module_agrees_on_both_paths(box):
-    """No grad and few rows: the matrix product; with gradients or many rows: nn.Conv1d. Same values."""
+    """No grad and few rows: the matrix product; many rows: nn.Conv1d. Same values."""
     conv = Conv1d(8, 16, 5, padding=2)
     for batch in (4, GEMM_MAX_ROWS):  # 4 * 20 rows, then over the limit
         x = torch.randn(batch, 8, 20)
@@ -143,6 +144,22 @@ def test_conv1d_module_agrees_on_both_paths(box):
             fast = conv(x)
         assert box.rel_err(fast, F.conv1d(x, conv.weight, conv.bias, padding=2)) < 1e-5
         assert box.rel_err(fast, conv(x).detach()) < 1e-5
+
+
+@pytest.mark.parametrize("choice", [0, 1])
+def test_conv1d_training_paths_give_autograd_values(box, monkeypatch, choice):
+    """With gradients, the timed choice (forced here: 0 oneDNN, 1 the matrix product) gives nn.Conv1d's output and
+    gradients of input, weight and bias."""
+    monkeypatch.setattr(denoiser_module, "fastest", lambda key, make_candidates: choice)
+    conv = Conv1d(8, 16, 5, padding=2)
+    x = torch.randn(6, 8, 10, requires_grad=True)
+    grad_out = torch.randn(6, 16, 10)
+    conv(x).backward(grad_out)
+    ours = [x.grad.clone(), conv.weight.grad.clone(), conv.bias.grad.clone()]
+    x.grad = conv.weight.grad = conv.bias.grad = None
+    F.conv1d(x, conv.weight, conv.bias, padding=2).backward(grad_out)
+    for name, a, b in zip(("input", "weight", "bias"), ours, [x.grad, conv.weight.grad, conv.bias.grad], strict=True):
+        assert box.rel_err(a, b) < 1e-5, name
 
 
 def test_plan_is_forward_on_the_training_path(box):

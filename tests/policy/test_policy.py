@@ -140,10 +140,10 @@ def test_sampling_gives_the_training_path_actions(closed_loop_run):
     assert relative_error(fast, slow.detach()) < 1e-4
 
 
-def test_bfloat16_autocast_trains_and_plans_close_to_float32(dataset, closed_loop_run):
+def test_bfloat16_autocast_trains_close_to_float32_and_plans_in_float32(dataset, closed_loop_run):
     """LeRobot's ``--policy.use_amp=true`` (bfloat16 autocast on a CPU): escnn's filter expansion stays float32
-    (``mixed_precision``), the losses and the sampled chunk and the keypose stay close to float32's,
-    and a rotated scene still gives the rotated chunk to bfloat16 precision."""
+    (``mixed_precision``), the losses stay close to float32's with float32 gradients, and planning ignores CPU
+    autocast: the same chunk and keypose as without it."""
     policy, _ = closed_loop_run
     config = policy.config
     ds, dl = loader(dataset, config)
@@ -164,17 +164,14 @@ def test_bfloat16_autocast_trains_and_plans_close_to_float32(dataset, closed_loo
     policy.eval()
     for name in ("loss_high", "loss_low"):
         assert math.isclose(losses[True][name], losses[False][name], rel_tol=0.05), (name, losses)
+        assert losses[True][name] != losses[False][name]  # autocast did change the arithmetic
 
     cloud, states = block_scenes()
     noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(1))
     actions, keypose = run(policy, cloud, states, noise)
     with torch.autocast("cpu", dtype=torch.bfloat16):
         actions_amp, keypose_amp = run(policy, cloud, states, noise)
-        actions_r, _ = run(policy, rotate_about_center(cloud, 1), rotate_about_center(states, 1),
-                           POSE10.rotate_z(noise, math.pi / 2))
-    assert keypose_amp.dtype == torch.float32 and float((keypose_amp - keypose).abs().max()) < 1e-3  # metres
-    assert actions_amp.dtype == torch.float32 and relative_error(actions_amp, actions) < 2e-2
-    assert relative_error(actions_r, rotate_about_center(actions_amp, 1)) < 2e-2
+    assert torch.equal(keypose_amp, keypose) and torch.equal(actions_amp, actions)
 
 
 @pytest.fixture(scope="module")
