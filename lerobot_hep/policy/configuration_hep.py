@@ -19,8 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
-from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
+from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig, OptimizerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from ..pointcloud import (
@@ -47,17 +48,28 @@ SUPPORTED_NORMALIZATION = {
 }
 
 
+@OptimizerConfig.register_subclass("adamw_fused")
+@dataclass
+class FusedAdamWConfig(AdamWConfig):
+    """LeRobot's AdamW with PyTorch's ``fused`` option: one kernel over every parameter instead of a Python loop per
+    tensor (the HEP CPU preset's 232 tensors: 38 -> 11 ms per step on one CPU thread). Same update to float rounding."""
+
+    fused: bool | None = None  # torch.optim.AdamW's fused kernel (None: PyTorch's default, the per-tensor loop on CPU)
+
+
 class AdamWWarmupCosinePresets:
     """lerobot-train's optimizer and schedule presets from a config's ``optimizer_*`` and ``scheduler_*`` fields
-    (AdamW with gradient clipping; a diffusers schedule after linear warm-up), shared by this plugin's policies."""
+    (AdamW with gradient clipping, fused on CPU and CUDA; a diffusers schedule after linear warm-up), shared by this
+    plugin's policies."""
 
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(
+    def get_optimizer_preset(self) -> FusedAdamWConfig:
+        return FusedAdamWConfig(
             lr=self.optimizer_lr,
             betas=self.optimizer_betas,
             eps=self.optimizer_eps,
             weight_decay=self.optimizer_weight_decay,
             grad_clip_norm=self.optimizer_grad_clip_norm,
+            fused=True if torch.device(self.device or "cpu").type in ("cpu", "cuda") else None,
         )
 
     def get_scheduler_preset(self) -> DiffuserSchedulerConfig:

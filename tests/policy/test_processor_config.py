@@ -198,3 +198,26 @@ def test_configs_saved_before_the_fusion_fields_load_with_their_defaults(tmp_pat
     (tmp_path / "config.json").write_text(json.dumps(saved))
     loaded = PreTrainedConfig.from_pretrained(tmp_path)
     assert (loaded.point_cloud_calibration_path, loaded.point_cloud_depth_unit) == ("", "mm")
+
+
+def test_optimizer_preset_is_a_fused_adamw_with_the_loop_kernels_update():
+    """lerobot-train's preset: AdamW with the config's settings and PyTorch's fused kernel on a CPU; one step moves
+    the parameters as the per-tensor loop does (to float rounding)."""
+    preset = config(optimizer_lr=1e-2).get_optimizer_preset()
+    assert preset.type == "adamw_fused" and preset.fused is True and preset.lr == 1e-2
+    g = torch.Generator().manual_seed(0)
+    params = {name: [torch.randn(5, 3, generator=g).requires_grad_() for _ in range(3)] for name in ("fused", "loop")}
+    params["loop"] = [p.detach().clone().requires_grad_() for p in params["fused"]]
+    initial = [p.detach().clone() for p in params["fused"]]
+    grads = [torch.randn(5, 3, generator=g) for _ in range(3)]
+    optimizers = {"fused": preset.build(params["fused"]),
+                  "loop": type(preset)(**{**vars(preset), "fused": None}).build(params["loop"])}
+    assert optimizers["fused"].defaults["fused"] is True and not optimizers["loop"].defaults["fused"]
+    for _ in range(3):
+        for name, optimizer in optimizers.items():
+            for p, grad in zip(params[name], grads, strict=True):
+                p.grad = grad.clone()
+            optimizer.step()
+    for a, b, start in zip(params["fused"], params["loop"], initial, strict=True):
+        assert torch.allclose(a, b, atol=1e-6)
+        assert (a - start).abs().min() > 1e-3  # every entry moved (three steps at lr 1e-2)
