@@ -106,15 +106,15 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool, a
         states[..., :3] += torch.tensor([0.5, 0.0, 0.2], device=device)
         actions = states[:, -1:].repeat(1, config.horizon, 1)
         keypose = states[:, -1, :3]
-        preset = config.get_optimizer_preset()  # this tree's: lerobot-train builds the same
-        optimizer = preset.build(model.parameters())
+        optimizer_preset = config.get_optimizer_preset()  # this tree's: lerobot-train builds the same
+        optimizer = optimizer_preset.build(model.parameters())
 
         def step(amp: bool = False):  # what lerobot-train's update_policy does around the policy
             model.train()
             with autocast(amp):
                 high, low, _ = model.compute_loss(cloud, states, actions, keypose)
             (high + low).backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), preset.grad_clip_norm)
+            torch.nn.utils.clip_grad_norm_(model.parameters(), optimizer_preset.grad_clip_norm)
             optimizer.step()
             optimizer.zero_grad()
 
