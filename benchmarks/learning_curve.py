@@ -40,7 +40,7 @@ from pathlib import Path
 
 from lerobot_hep.commands import eval_command, resume_command, run_stage, train_command
 from lerobot_hep.envs.suites import suite_of
-from run_grid import EVAL_ARGS, EVAL_BATCH_SIZE, EVAL_SEED0, METHODS, REPO, demos_dataset, git, load_rows, method_args
+from run_grid import EVAL_BATCH_SIZE, EVAL_SEED0, METHODS, REPO, demos_dataset, eval_args, git, load_rows, method_args
 
 KEY = ("task", "demos", "method", "seed", "rev", "train_steps", "step")
 
@@ -105,7 +105,7 @@ def evaluate(args, checkpoint: Path, eval_dir: Path, env: dict, extra: tuple[str
     shutil.rmtree(eval_dir, ignore_errors=True)
     start = time.time()
     run_stage(eval_command(checkpoint, suite.env_type, args.task, args.eval_episodes, EVAL_BATCH_SIZE,
-                           EVAL_SEED0 + 1000 * args.seed, eval_dir, [*EVAL_ARGS.get(suite.name, []), *extra]),
+                           EVAL_SEED0 + 1000 * args.seed, eval_dir, [*eval_args(suite.name, args.method), *extra]),
               eval_dir.with_suffix(".log"), env=env)
     return json.loads((eval_dir / "eval_info.json").read_text())["overall"], time.time() - start
 

@@ -50,6 +50,7 @@ REPO = Path(__file__).resolve().parents[1]
 # leave room for a slower policy while a failed episode costs 150 rather than 500 CPU-rendered steps.
 MW_EPISODE_LENGTH = 150
 EVAL_ARGS = {"metaworld": [f"--env.episode_length={MW_EPISODE_LENGTH}"]}  # extra lerobot-eval flags per suite
+IMAGE_METHODS = {"diffusion"}  # the methods that read camera images (the others read the point cloud)
 EVAL_SEED0 = 100_000  # demos use seeds 0.. (plus retries of failed ones); far below this
 BATCH_SIZE = 16  # hep_cpu.json's batch size, used for every method
 # lerobot-eval's parallel envs. A batch runs until its slowest episode ends and keeps rendering the finished ones,
@@ -83,6 +84,12 @@ DIFFUSION = ["--policy.type=diffusion", "--policy.down_dims=[64,128,256]", "--po
 DP3 = ["--policy.type=dp3", "--policy.optimizer_lr=5e-4", "--policy.scheduler_warmup_steps=50", "--policy.device=cpu",
        "--policy.push_to_hub=false", f"--batch_size={BATCH_SIZE}", "--num_workers=1"]
 METHODS = [*HEP_METHODS, "dp3", "diffusion"]
+
+
+def eval_args(suite_name: str, method: str) -> list[str]:
+    """Extra lerobot-eval flags of a row: its suite's, and no pixel cameras where the policy reads none (each is
+    one more render per step: a quarter of a Meta-World step's time; the episodes are the same either way)."""
+    return [*EVAL_ARGS.get(suite_name, []), *([] if method in IMAGE_METHODS else ["--env.pixel_cameras="])]
 
 
 def method_args(method: str, preset: Path) -> list[str]:
@@ -135,7 +142,7 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
               row_dir / "train.log")
     train_wall = time.time() - start
     run_stage(eval_command(checkpoint, suite.env_type, task, episodes, EVAL_BATCH_SIZE, EVAL_SEED0 + 1000 * seed,
-                           row_dir / "eval", EVAL_ARGS.get(suite.name, [])), row_dir / "eval.log")
+                           row_dir / "eval", eval_args(suite.name, method)), row_dir / "eval.log")
     overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]
     from lerobot_hep.viz.plots import wilson_interval
 

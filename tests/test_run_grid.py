@@ -87,6 +87,16 @@ def test_dp3_rows_crop_to_the_suite_box():
                                                               "--policy.use_frame_transfer=false"]
 
 
+def test_only_image_policies_get_pixel_cameras_rendered_in_evaluation():
+    """HEP and DP3 read the cloud: their lerobot-eval runs render no pixel camera; the diffusion baseline keeps the
+    suite's (and Meta-World keeps its episode length for every method)."""
+    assert run_grid.eval_args("sim", "hep") == ["--env.pixel_cameras="]
+    assert run_grid.eval_args("metaworld", "dp3") == [f"--env.episode_length={run_grid.MW_EPISODE_LENGTH}",
+                                                      "--env.pixel_cameras="]
+    assert run_grid.eval_args("metaworld", "diffusion") == [f"--env.episode_length={run_grid.MW_EPISODE_LENGTH}"]
+    assert run_grid.eval_args("sim", "diffusion") == []
+
+
 def test_budgets_get_their_own_tables_and_curves_end_rows_join_the_grid(tmp_path):
     (tmp_path / "grid.jsonl").write_text("\n".join(json.dumps(r) for r in (
         row("reach_target", "hep", 10, 0.3), row("pick_lift", "hep", 10, 0.9, steps=2000, train_wall_s=1800.0))))
