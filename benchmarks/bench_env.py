@@ -5,9 +5,11 @@
 
 Prints milliseconds and steps/s per env step for each task: the UR5e suite renders its three RGB-D cameras and fuses
 them into a 1,024-point cloud (farthest-point sampled) every step; Meta-World renders its cloud cameras and its pixel
-camera. Each task's env comes from its gymnasium id (``hep_sim/<task>-v0``, ``hep_metaworld/<task>-v0``) with
-``terminate_on_success=False``; an episode that ends is reset with the next seed. ``--baseline REV`` times the same
-steps on that commit's code too, in alternating subprocesses (``baseline.py``), and prints the ratios.
+camera, and is timed a second time without the pixel camera (``pixel_cameras=""``: the observations a point-cloud
+policy reads, as the grid's HEP and DP3 evaluations run). Each task's env comes from its gymnasium id
+(``hep_sim/<task>-v0``, ``hep_metaworld/<task>-v0``) with ``terminate_on_success=False``; an episode that ends is
+reset with the next seed. ``--baseline REV`` times the same steps on that commit's code too, in alternating
+subprocesses (``baseline.py``), and prints the ratios.
 """
 
 from __future__ import annotations
@@ -35,12 +37,13 @@ def gym_id(task: str) -> str:
     return f"hep_metaworld/{task}-v0" if task.endswith("-v3") else f"hep_sim/{task}-v0"
 
 
-def env_step_ms(task: str, steps: int, warmup: int = 5) -> float:
-    """Mean milliseconds per ``env.step`` (its observation included) over ``steps`` expert steps."""
+def env_step_ms(task: str, steps: int, warmup: int = 5, **env_kwargs) -> float:
+    """Mean milliseconds per ``env.step`` (its observation included) over ``steps`` expert steps; ``env_kwargs`` go
+    to ``gym.make``."""
     import lerobot_hep.metaworld.registration  # noqa: F401  registers the gymnasium ids (no mujoco import)
     import lerobot_hep.sim.registration  # noqa: F401
 
-    env = gym.make(gym_id(task), terminate_on_success=False).unwrapped
+    env = gym.make(gym_id(task), terminate_on_success=False, **env_kwargs).unwrapped
     seed = 0
     env.reset(seed=seed)
     expert = env.make_expert()
@@ -67,18 +70,22 @@ def main() -> None:
     p.add_argument("--json", type=Path, help="write the figures here")
     args = p.parse_args()
     tasks = [t for t in args.tasks.split(",") if t]
-    keys = [f"{task}_ms_per_step" for task in tasks]
+    variants = {f"{task}_ms_per_step": (task, {}) for task in tasks}
+    variants.update({f"{task}_cloud_only_ms_per_step": (task, {"pixel_cameras": ""}) for task in tasks
+                     if task.endswith("-v3")})
+    keys = list(variants)
     print(f"torch threads {torch.get_num_threads()}, cpus {os.cpu_count()}, load average {os.getloadavg()[0]:.2f}")
     if args.baseline:
         sha, runs = run_alternating(__file__, args.baseline, args.pairs,
                                     ["--tasks", args.tasks, "--steps", str(args.steps)], summary=keys)
-        ratios = print_ratios("env step with full observations, ms", sha, runs, keys)
-        for task, key in zip(tasks, keys, strict=True):
-            print(f"  {task} steps/s ratio: {ratios[key]:.2f}")
+        ratios = print_ratios("env step, ms", sha, runs, keys)
+        for key in keys:
+            print(f"  {key.removesuffix('_ms_per_step')} steps/s ratio: {ratios[key]:.2f}")
         return
-    figures = {key: env_step_ms(task, args.steps) for task, key in zip(tasks, keys, strict=True)}
-    for task, key in zip(tasks, keys, strict=True):
-        print(f"{task:24s} {figures[key]:8.1f} ms per step   {1e3 / figures[key]:6.1f} steps/s", flush=True)
+    figures = {key: env_step_ms(task, args.steps, **kwargs) for key, (task, kwargs) in variants.items()}
+    for key in keys:
+        name = key.removesuffix("_ms_per_step")
+        print(f"{name:36s} {figures[key]:8.1f} ms per step   {1e3 / figures[key]:6.1f} steps/s", flush=True)
     if args.json:
         write_figures(args.json, figures)
 
