@@ -71,7 +71,7 @@ def rotate_about_center(x, quarter_turns):
 
 
 def relative_error(a, b):
-    return float((a - b).norm() / b.norm().clamp_min(1e-12))
+    return float(((a - b).norm() / b.norm().clamp_min(1e-12)).detach())
 
 
 @pytest.mark.parametrize("quarter_turns", [1, 2, 3])
