@@ -7,9 +7,8 @@ computes a block returns bfloat16 and that write fails. The layers here expand t
 autocast off; the convolution or linear map itself then runs under autocast like any PyTorch layer's (bfloat16
 inputs and filters, float32 parameters and gradients).
 
-The filters stay exactly equivariant (the basis expansion is float32 and the rounding of a filter to bfloat16
-commutes with the permutations of regular fields), but activations are rounded to 8 significant bits, so outputs
-of rotated inputs agree to about 1e-2 relative instead of 1e-5. On CPUs with AMX (Xeon 4th generation on) oneDNN
+Filters and activations are rounded to bfloat16's 8 significant bits, so a rotated input gives the rotated output
+to bfloat16 precision rather than float32's. On CPUs with AMX (Xeon 4th generation on) oneDNN
 runs bfloat16 3-D convolutions of training batches several times faster than float32; elsewhere bfloat16 can be
 slower: ``benchmarks/bench_policy.py --amp`` measures both on the machine at hand.
 

@@ -31,8 +31,8 @@ class VoxelizedCloud:
     """Occupied voxels of a batch of point clouds, each with up to ``K`` of its points, packed point by point.
 
     The points are stored flat (``P`` of them, grouped by voxel) rather than padded to ``(M, K)``: most occupied
-    voxels of a scene hold one or two points, so a padded layout would run the per-point network on several times
-    more rows than there are points.
+    voxels of a scene hold one or two points, so a padded layout would run the per-point network on more rows than
+    there are points (2.3 times as many for the UR5e demos' 1,024-point clouds on the CPU preset's 16^3 grid).
 
     Attributes:
         point_features: ``(P, C)``; the kept points, those of one voxel contiguous and voxels in ``voxel_coords``
