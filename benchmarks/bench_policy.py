@@ -86,9 +86,6 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool, a
 
     amp = amp and importlib.util.find_spec("lerobot_hep.policy.mixed_precision") is not None
 
-    def autocast(enabled: bool):
-        return torch.autocast(device, dtype=torch.bfloat16, enabled=enabled)
-
     out: dict[str, float] = {}
     config = hep_config(preset, device)
     for n in (4096, 16384, 65536):
@@ -111,16 +108,16 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool, a
 
         def step(amp: bool = False):  # what lerobot-train's update_policy does around the policy
             model.train()
-            with autocast(amp):
+            with torch.autocast(device, dtype=torch.bfloat16, enabled=amp):
                 high, low, _ = model.compute_loss(cloud, states, actions, keypose)
             (high + low).backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), optimizer_preset.grad_clip_norm)
             optimizer.step()
             optimizer.zero_grad()
 
-        for suffix, enabled in (("", False), ("_bf16", True))[: 1 + amp]:
-            out[f"train_ms_per_sample{suffix}"] = 1e3 * timed(lambda e=enabled: step(e), max(1, repeats // 2),
-                                                              device) / batch
+        out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
+        if amp:
+            out["train_ms_per_sample_bf16"] = 1e3 * timed(lambda: step(amp=True), max(1, repeats // 2), device) / batch
     model.eval()
     cloud = random_cloud(1, config.num_points, config, device)
     states = torch.zeros(1, config.n_state_history, 10, device=device)
