@@ -6,8 +6,8 @@ diffusion) makes ``LeRobotDataset`` read several rows per sample. LeRobot 0.6.1 
 ``hf_transform_to_torch``) answers that by converting whole rows, so every sample converts the point clouds of every
 queried row only to keep one column: on a 1,024-point cloud dataset 120-150 ms per sample against 10 ms without
 deltas, which leaves a 2-core machine's training waiting on its data loader. Upstream answers each key from a cached
-single-column view (``select_columns``, a schema projection that keeps the column-wise transform), which returns the
-same tensors; :func:`install` does the same for 0.6.1's ``DatasetReader`` and nothing for any other version.
+single-column view (``select_columns``), which returns the same tensors; :func:`install` does the same for 0.6.1's
+``DatasetReader`` (with NumPy-formatted views, see :func:`_column`) and nothing for any other version.
 
 LeRobot's CLIs import the plugin after their dataset module, so ``import lerobot_hep`` installs it there; a script
 that imports ``lerobot_hep`` first calls :func:`install` itself.
@@ -15,21 +15,30 @@ that imports ``lerobot_hep`` first calls :func:`install` itself.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 FIXED_VERSION = "0.6.1"  # the release whose DatasetReader this replaces (upstream fixed it after)
 
 
 def _column(reader, key: str, indices: list[int]) -> torch.Tensor:
-    """Rows ``indices`` (absolute frame indices) of column ``key``, stacked, read from a cached one-column view."""
+    """Rows ``indices`` (absolute frame indices) of column ``key``, stacked, read from a cached one-column view.
+
+    The view is NumPy-formatted: a fixed-shape column (a point cloud, a state) comes back as one array instead of
+    nested Python lists that LeRobot's transform turns into tensors row by row (about 8 ms per 1,024-point cloud).
+    The dtypes are those the transform gives (``torch.tensor`` of Python numbers): float32, int64 or bool.
+    """
     if reader._absolute_to_relative_idx is not None:
         indices = [reader._absolute_to_relative_idx[i] for i in indices]
     views = reader.__dict__.setdefault("_column_views", {})
     source, view = views.get(key, (None, None))
     if source is not reader.hf_dataset:  # (re)loaded dataset: a new view
-        view = reader.hf_dataset.select_columns([key])
+        view = reader.hf_dataset.select_columns([key]).with_format("numpy")
         views[key] = (reader.hf_dataset, view)
-    return torch.stack(view[indices][key])
+    rows = torch.from_numpy(np.ascontiguousarray(view[indices][key]))
+    if rows.is_floating_point():
+        return rows.to(torch.get_default_dtype())
+    return rows if rows.dtype == torch.bool else rows.to(torch.int64)
 
 
 def _query_hf_dataset(self, query_indices: dict[str, list[int]]) -> dict:

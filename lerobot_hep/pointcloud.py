@@ -149,9 +149,11 @@ def farthest_point_sampling(xyz: Tensor, num_points: int, generator: torch.Gener
 
     Starts from a random point (``generator``), then repeatedly takes the point farthest from the chosen set. The
     greedy loop is inherently sequential and its per-iteration overhead, not arithmetic, dominates at these sizes,
-    so it runs in NumPy (about 7x less overhead per call than torch) with few calls per iteration: squared distances
-    to the newest point as ``|p|^2 - 2 p.q + |q|^2``, one matrix-vector product (4,096 -> 1,024 points: about 8 ms).
-    Requires ``num_points <= M``. Translating or rotating the cloud keeps the choice up to float rounding ties.
+    so it runs in NumPy (about 7x less overhead per call than torch) with three calls per iteration: the squared
+    distances to the newest point q, ``|p|^2 - 2 p.q + |q|^2``, are one product of the point's row
+    ``[-2q, 1, |q|^2]`` with the fixed (5, M) matrix ``[p; |p|^2; 1]``, then a running minimum and its argmax
+    (4,096 -> 1,024 points: about 4 ms). Requires ``num_points <= M``. Translating or rotating the cloud keeps the
+    choice up to float rounding ties.
     """
     *batch, m, _ = xyz.shape
     if num_points > m:
@@ -159,18 +161,20 @@ def farthest_point_sampling(xyz: Tensor, num_points: int, generator: torch.Gener
     flat = xyz.detach().reshape(-1, m, 3).cpu().to(torch.float32).numpy()
     starts = torch.randint(m, (flat.shape[0],), generator=generator).tolist()
     out = np.empty((flat.shape[0], num_points), dtype=np.int64)
-    for b, (pts, i) in enumerate(zip(flat, starts, strict=True)):
+    ones = np.ones((m, 1), dtype=np.float32)
+    for chosen, pts, i in zip(out, flat, starts, strict=True):
         pts = pts - pts.mean(0)  # centred: smaller norms, less cancellation in the expansion
-        norms = np.einsum("ij,ij->i", pts, pts)
+        norms = np.einsum("ij,ij->i", pts, pts)[:, None]
+        # (5, M) contiguous: a row-vector times this matrix was measured 1.4x faster than the (M, 5) one times a vector
+        points_side = np.ascontiguousarray(np.concatenate([pts, norms, ones], axis=1).T)
+        query_side = np.concatenate([-2.0 * pts, ones, norms], axis=1)
         min_d = np.full(m, np.inf, dtype=np.float32)
         d = np.empty_like(min_d)
         for k in range(num_points):
-            out[b, k] = i
-            np.dot(pts, pts[i] * np.float32(-2.0), out=d)
-            d += norms
-            d += norms[i]
+            chosen[k] = i
+            np.dot(query_side[i], points_side, out=d)
             np.minimum(min_d, d, out=min_d)
-            i = int(min_d.argmax())
+            i = min_d.argmax()
     return torch.from_numpy(out).to(xyz.device).reshape(*batch, num_points)
 
 

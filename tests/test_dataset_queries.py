@@ -48,7 +48,7 @@ def test_same_items_as_lerobot(root, episodes, lerobot_queries):
         assert set(want) == set(have)
         for key, value in want.items():
             if isinstance(value, torch.Tensor):
-                assert torch.equal(value, have[key]), key
+                assert value.dtype == have[key].dtype and torch.equal(value, have[key]), key
             else:
                 assert value == have[key], key
     assert got[-1]["action_is_pad"][-1] and not got[0]["action_is_pad"][1]  # windows cross the episode's end
