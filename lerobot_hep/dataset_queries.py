@@ -10,7 +10,8 @@ single-column view (``select_columns``), which returns the same tensors; :func:`
 ``DatasetReader`` (with NumPy-formatted views, see :func:`_column`) and nothing for any other version.
 
 LeRobot's CLIs import the plugin after their dataset module, so ``import lerobot_hep`` installs it there; a script
-that imports ``lerobot_hep`` first calls :func:`install` itself.
+that imports ``lerobot_hep`` first calls :func:`install` itself. A reader pickled into a DataLoader worker (a
+spawned interpreter) installs the queries there as it is unpickled.
 """
 
 from __future__ import annotations
@@ -52,26 +53,46 @@ def _get_query_timestamps(self, current_ts: float, query_indices: dict[str, list
             for key in self._meta.video_keys}
 
 
-_REPLACED = {"_query_hf_dataset": _query_hf_dataset, "_get_query_timestamps": _get_query_timestamps}
-_originals: dict = {}  # LeRobot's own methods, kept by install() for uninstall()
+def _reduce_ex(self, protocol):
+    """Pickle a reader so that unpickling it installs the fast queries first: LeRobot's DataLoader workers are
+    spawned processes that never import this plugin, and would otherwise query with 0.6.1's own methods."""
+    state = {k: v for k, v in self.__dict__.items() if k != "_column_views"}  # views are rebuilt on first use
+    return _rebuild_reader, (type(self), state)
+
+
+def _rebuild_reader(cls, state: dict):
+    install()
+    reader = cls.__new__(cls)
+    reader.__dict__.update(state)
+    return reader
+
+
+_REPLACED = {"_query_hf_dataset": _query_hf_dataset, "_get_query_timestamps": _get_query_timestamps,
+             "__reduce_ex__": _reduce_ex}
+_MISSING = object()  # marks a replaced attribute that LeRobot's class did not define itself (inherited)
+_originals: dict = {}  # LeRobot's own attributes, kept by install() for uninstall()
 
 
 def install() -> bool:
-    """Give LeRobot 0.6.1's ``DatasetReader`` the single-column delta queries; True if installed (idempotent)."""
+    """Give LeRobot 0.6.1's ``DatasetReader`` the single-column delta queries, also in the processes it is pickled
+    into (DataLoader workers); True if installed (idempotent)."""
     import lerobot
     from lerobot.datasets.dataset_reader import DatasetReader
 
     if lerobot.__version__ != FIXED_VERSION:
         return False
     for name, method in _REPLACED.items():
-        _originals.setdefault(name, DatasetReader.__dict__[name])
+        _originals.setdefault(name, DatasetReader.__dict__.get(name, _MISSING))
         setattr(DatasetReader, name, method)
     return True
 
 
 def uninstall() -> None:
-    """Put LeRobot's own query methods back (no-op if :func:`install` never ran)."""
+    """Put LeRobot's own attributes back (no-op if :func:`install` never ran)."""
     from lerobot.datasets.dataset_reader import DatasetReader
 
-    for name, method in _originals.items():
-        setattr(DatasetReader, name, method)
+    for name, original in _originals.items():
+        if original is not _MISSING:
+            setattr(DatasetReader, name, original)
+        elif name in DatasetReader.__dict__:
+            delattr(DatasetReader, name)

@@ -1,6 +1,10 @@
 """lerobot_hep.dataset_queries: LeRobot 0.6.1's delta_timestamps queries, answered from one-column views, return
 exactly what LeRobot's own code returns (tensors, padding, episode-filtered indices, video timestamps)."""
 
+import os
+import pickle
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import pytest
@@ -26,11 +30,12 @@ def root(tmp_path_factory):
 @pytest.fixture
 def lerobot_queries():
     """LeRobot's own methods for the test, the module's installed state restored after it."""
-    installed = {name: DatasetReader.__dict__[name] for name in dataset_queries._REPLACED}
+    installed = {name: DatasetReader.__dict__.get(name) for name in dataset_queries._REPLACED}
     dataset_queries.uninstall()
     yield
     for name, method in installed.items():
-        setattr(DatasetReader, name, method)
+        if method is not None:
+            setattr(DatasetReader, name, method)
 
 
 def items(root, episodes=None):
@@ -52,6 +57,34 @@ def test_same_items_as_lerobot(root, episodes, lerobot_queries):
             else:
                 assert value == have[key], key
     assert got[-1]["action_is_pad"][-1] and not got[0]["action_is_pad"][1]  # windows cross the episode's end
+
+
+CHILD = """
+import pickle, sys
+from lerobot.datasets.dataset_reader import DatasetReader
+ds, picks = pickle.load(open(sys.argv[1], "rb"))  # unpickling alone must install the fast queries
+items = [ds[i] for i in picks]
+pickle.dump((DatasetReader._query_hf_dataset.__module__, items), open(sys.argv[2], "wb"))
+"""
+
+
+def test_a_spawned_process_gets_the_fast_queries(root, tmp_path, lerobot_queries):
+    """LeRobot's DataLoader workers are spawned interpreters that never import the plugin: unpickling the dataset
+    there must install the queries, and they must return what LeRobot's own code returns in this process."""
+    ds, expected = items(root)
+    assert dataset_queries.install()
+    picks = sorted({0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1})
+    (tmp_path / "in.pkl").write_bytes(pickle.dumps((ds, picks)))
+    subprocess.run([sys.executable, "-c", CHILD, str(tmp_path / "in.pkl"), str(tmp_path / "out.pkl")], check=True,
+                   env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    module, got = pickle.loads((tmp_path / "out.pkl").read_bytes())
+    assert module == "lerobot_hep.dataset_queries"
+    for want, have in zip(expected, got, strict=True):
+        for key, value in want.items():
+            if isinstance(value, torch.Tensor):
+                assert value.dtype == have[key].dtype and torch.equal(value, have[key]), key
+    dataset_queries.uninstall()
+    assert "__reduce_ex__" not in DatasetReader.__dict__  # LeRobot's class inherits object's pickling again
 
 
 def test_video_timestamps_as_lerobot(root, lerobot_queries):
