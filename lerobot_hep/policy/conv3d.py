@@ -11,9 +11,11 @@ both gradients are themselves convolutions that oneDNN's forward kernels run nea
 
 Which backward is faster depends on the CPU: the CPU preset's training step ran about 1.3 times as fast with these
 forward-kernel gradients on one 2-core machine and about 1.3 times as slow on another (``benchmarks/bench_policy.py
---baseline``). So :func:`conv3d` times both once per convolution shape, the first time it meets that shape with
-gradients, and keeps the faster (:func:`forward_gradients_faster`; the CPU preset's model has 9 such shapes, and its
-first training step takes about 1.5 s longer).
+--baseline``). A third path converts the input and the filter to channels-last (NDHWC) copies, for which oneDNN has
+other forward and backward kernels: on the 16^3 grid's 16-channel convolutions they took less than half the time of
+the default layout's. So :func:`conv3d` times the three once per convolution shape, the first time it meets that
+shape with gradients, and keeps the fastest (:func:`training_kernel`; the CPU preset's model has 9 such shapes, and
+its first training step takes about 2 s longer).
 
 Without gradients (inference), one more CPU detail: PyTorch's dispatch sends a 3-D convolution of a single sample
 to its native im2col kernel instead of oneDNN unless ``C * D * H`` exceeds 20,480, and on the policy's grids that
@@ -65,31 +67,44 @@ def conv3d_forward_gradients(x: Tensor, weight: Tensor, bias: Tensor | None, pad
     return _Conv3dForwardGradients.apply(x, weight, bias, padding)
 
 
-def forward_gradients_faster(x: Tensor, weight: Tensor, bias: Tensor | None, padding: tuple[int, int, int]) -> bool:
-    """Whether :func:`conv3d_forward_gradients` runs forward and backward faster than ``F.conv3d`` for these shapes on
-    this machine (:func:`~.kernel_timing.fastest`: timed once per shape, then cached for the process)."""
+def conv3d_channels_last(x: Tensor, weight: Tensor, bias: Tensor | None, padding: tuple[int, int, int]) -> Tensor:
+    """``F.conv3d(x, weight, bias, padding=padding)`` computed on channels-last copies of ``x`` and ``weight`` (oneDNN's
+    NDHWC kernels, forward and backward), the output returned contiguous (escnn's layers view it as NCDHW)."""
+    cl = torch.channels_last_3d
+    return F.conv3d(x.to(memory_format=cl), weight.to(memory_format=cl), bias, padding=padding).contiguous()
+
+
+# The training paths of a CPU convolution, in the order training_kernel() numbers them.
+TRAINING_KERNELS = {
+    "onednn": lambda x, w, b, pad: F.conv3d(x, w, b, padding=pad),
+    "forward_gradients": conv3d_forward_gradients,
+    "channels_last": conv3d_channels_last,
+}
+
+
+def training_kernel(x: Tensor, weight: Tensor, bias: Tensor | None, padding: tuple[int, int, int]) -> str:
+    """The fastest of :data:`TRAINING_KERNELS` (forward and backward) for these shapes on this machine
+    (:func:`~.kernel_timing.fastest`: timed once per shape, then cached for the process)."""
 
     def candidates():
         a, w, b = (random_like(t) for t in (x, weight, bias))
-        return [lambda: F.conv3d(a, w, b, padding=padding), lambda: conv3d_forward_gradients(a, w, b, padding)]
+        return [lambda kernel=kernel: kernel(a, w, b, padding) for kernel in TRAINING_KERNELS.values()]
 
-    return fastest(("conv3d", *signature(x, weight, bias), padding), candidates) == 1
+    return list(TRAINING_KERNELS)[fastest(("conv3d", *signature(x, weight, bias), padding), candidates)]
 
 
 def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int | tuple[int, int, int] = 0) -> Tensor:
     """``F.conv3d`` with stride 1: ``(B, C_in, D, H, W)`` x ``(C_out, C_in, k, k, k)`` -> ``(B, C_out, D', H', W')``.
 
-    On CPU with gradients enabled the backward pass runs as two forward convolutions where that is faster on this
-    machine (:func:`forward_gradients_faster`); without gradients, float32 inputs go to oneDNN whatever their batch
-    size (module doc). Otherwise, and under autocast (which casts ``F.conv3d``'s inputs itself), this is
-    ``F.conv3d``.
+    On CPU with gradients enabled this runs whichever of oneDNN's default kernels, the forward-convolution gradients
+    and channels-last kernels is fastest for the shapes on this machine (:func:`training_kernel`); without gradients,
+    float32 inputs go to oneDNN whatever their batch size (module doc). Otherwise, and under autocast (which casts
+    ``F.conv3d``'s inputs itself), this is ``F.conv3d``.
     """
     pad = (padding,) * 3 if isinstance(padding, int) else tuple(padding)
     if x.device.type == "cpu" and not torch.is_autocast_enabled("cpu"):
         if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
-            if forward_gradients_faster(x, weight, bias, pad):
-                return conv3d_forward_gradients(x, weight, bias, pad)
-            return F.conv3d(x, weight, bias, padding=pad)
+            return TRAINING_KERNELS[training_kernel(x, weight, bias, pad)](x, weight, bias, pad)
         if x.dtype == torch.float32 and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled:
             return torch.mkldnn_convolution(x, weight, bias, pad, (1, 1, 1), (1, 1, 1), 1)
     return F.conv3d(x, weight, bias, padding=pad)

@@ -10,7 +10,7 @@ from escnn import gspaces
 from escnn import nn as enn
 
 from lerobot_hep.policy import kernel_timing
-from lerobot_hep.policy.conv3d import R3Conv, conv3d, conv3d_forward_gradients, forward_gradients_faster
+from lerobot_hep.policy.conv3d import TRAINING_KERNELS, R3Conv, conv3d, training_kernel
 
 
 def _grads(fn, x, weight, bias, grad_out):
@@ -30,7 +30,8 @@ def test_conv3d_matches_autograd(kernel, padding, grid):
     grad_out = torch.randn(3, 7, out_side, out_side, out_side, generator=g)
     ref = _grads(lambda a, w, b: F.conv3d(a, w, b, padding=padding), x, weight, bias, grad_out)
     pad = (padding,) * 3
-    for fn in (lambda a, w, b: conv3d_forward_gradients(a, w, b, pad), lambda a, w, b: conv3d(a, w, b, padding)):
+    paths = [lambda a, w, b, kernel=kernel: kernel(a, w, b, pad) for kernel in TRAINING_KERNELS.values()]
+    for fn in (*paths, lambda a, w, b: conv3d(a, w, b, padding)):
         ours = _grads(fn, x, weight, bias, grad_out)
         for name, a, b in zip(("output", "grad_input", "grad_weight", "grad_bias"), ours, ref, strict=True):
             assert a.shape == b.shape, name
@@ -41,12 +42,11 @@ def test_the_backward_choice_is_timed_once_per_shape(monkeypatch):
     monkeypatch.setattr(kernel_timing, "_CHOICES", {})
     x = torch.randn(2, 4, 6, 6, 6, requires_grad=True)
     weight, bias = torch.randn(3, 4, 3, 3, 3, requires_grad=True), torch.randn(3, requires_grad=True)
-    choice = forward_gradients_faster(x, weight, bias, (1, 1, 1))
-    assert isinstance(choice, bool) and len(kernel_timing._CHOICES) == 1
+    assert training_kernel(x, weight, bias, (1, 1, 1)) in TRAINING_KERNELS and len(kernel_timing._CHOICES) == 1
     conv3d(x, weight, bias, 1).sum().backward()  # same shapes: no second timing
     conv3d(x[:1], weight, bias, 1).sum().backward()  # a new batch size is a new shape
     assert len(kernel_timing._CHOICES) == 2
-    assert set(kernel_timing._CHOICES.values()) <= {0, 1}
+    assert set(kernel_timing._CHOICES.values()) <= set(range(len(TRAINING_KERNELS)))
 
 
 @pytest.mark.parametrize("batch", [1, 2])
