@@ -16,7 +16,9 @@ Trains the CPU preset (``lerobot_hep/configs/hep_cpu.json`` with ``--set`` overr
 Before training it prints (and writes as the first row) the label statistics of the dataset: how many keypose
 labels fall outside the workspace box (clamped onto the grid border), and how often two frames of one episode with
 near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
-one voxel apart (the ambiguity of closed-loop labels at a gripper change).
+one voxel apart (the ambiguity of closed-loop labels at a gripper change), and the fewest and most keyframes the
+rule finds in one episode (a spread: demos of one task segmented differently, e.g. a slow-down that falls just
+under ``keyframe_still_tolerance`` in some demos and just over it in others).
 
 ``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
 one row with the keypose error and the position error of the executed actions (the first ``n_action_steps`` of each
@@ -97,6 +99,9 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
     return {
         "frames": n,
         "keyframes_per_episode": sum(len(k) for k in table.keyframes) / len(table.keyframes),
+        # a spread means the rule splits episodes of one task differently (a pause found in some, missed in others):
+        # the same phase of the task then has different keypose labels from one demo to the next
+        "keyframes_per_episode_range": [min(map(len, table.keyframes)), max(map(len, table.keyframes))],
         "labels_outside_box": int(outside.sum()),
         "labels_outside_box_per_axis": per_axis,
         "near_identical_pairs": pairs,

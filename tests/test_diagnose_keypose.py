@@ -31,6 +31,7 @@ def test_label_statistics_find_the_ambiguous_closed_loop_labels(dataset):
     assert stats["frames"] == 60 and stats["near_identical_pairs"] == 2 * 30 * 29 // 2
     assert 0 < stats["near_identical_pairs_with_labels_over_one_voxel_apart"] < stats["near_identical_pairs"]
     assert stats["labels_outside_box"] == 0 and stats["keyframes_per_episode"] == 4.0
+    assert stats["keyframes_per_episode_range"] == [4, 4]
 
 
 def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
