@@ -136,7 +136,8 @@ def test_sampling_gives_the_training_path_actions(closed_loop_run):
     torch.manual_seed(0)
     with torch.enable_grad():
         slow, slow_keypose = model.generate(cloud, states, noise=noise)
-    assert torch.equal(fast_keypose, slow_keypose)
+    # the training path may convolve in another layout (conv3d.training_kernel): the same voxel, rounding apart
+    assert torch.allclose(fast_keypose, slow_keypose.detach(), rtol=0, atol=1e-6)
     assert relative_error(fast, slow.detach()) < 1e-4
 
 
