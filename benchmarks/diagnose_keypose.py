@@ -96,12 +96,13 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         dist = (keyposes[frames].unsqueeze(1) - keyposes[frames].unsqueeze(0)).norm(dim=-1)
         pairs += int(near.sum())
         ambiguous += int((near & (dist > voxel.max())).sum())
+    counts = [len(k) for k in table.keyframes]
     return {
         "frames": n,
-        "keyframes_per_episode": sum(len(k) for k in table.keyframes) / len(table.keyframes),
+        "keyframes_per_episode": sum(counts) / len(counts),
         # a spread means the rule splits episodes of one task differently (a pause found in some, missed in others):
         # the same phase of the task then has different keypose labels from one demo to the next
-        "keyframes_per_episode_range": [min(map(len, table.keyframes)), max(map(len, table.keyframes))],
+        "keyframes_per_episode_range": [min(counts), max(counts)],
         "labels_outside_box": int(outside.sum()),
         "labels_outside_box_per_axis": per_axis,
         "near_identical_pairs": pairs,

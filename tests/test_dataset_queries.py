@@ -38,17 +38,18 @@ def lerobot_queries():
             setattr(DatasetReader, name, method)
 
 
+def picks(ds) -> list[int]:
+    """The items compared: both ends of the dataset (windows padded past an episode's ends) and its middle."""
+    return sorted({0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1})
+
+
 def items(root, episodes=None):
     ds = LeRobotDataset("local/hep_synthetic", root=root, delta_timestamps=DELTAS, episodes=episodes)
-    picks = sorted({0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1})
-    return ds, [ds[i] for i in picks]
+    return ds, [ds[i] for i in picks(ds)]
 
 
-@pytest.mark.parametrize("episodes", [None, [1, 2]])
-def test_same_items_as_lerobot(root, episodes, lerobot_queries):
-    _, expected = items(root, episodes)
-    assert dataset_queries.install()
-    _, got = items(root, episodes)
+def assert_same_items(expected: list[dict], got: list[dict]) -> None:
+    """Same keys, tensors equal with equal dtypes, other values equal."""
     for want, have in zip(expected, got, strict=True):
         assert set(want) == set(have)
         for key, value in want.items():
@@ -56,6 +57,14 @@ def test_same_items_as_lerobot(root, episodes, lerobot_queries):
                 assert value.dtype == have[key].dtype and torch.equal(value, have[key]), key
             else:
                 assert value == have[key], key
+
+
+@pytest.mark.parametrize("episodes", [None, [1, 2]])
+def test_same_items_as_lerobot(root, episodes, lerobot_queries):
+    _, expected = items(root, episodes)
+    assert dataset_queries.install()
+    _, got = items(root, episodes)
+    assert_same_items(expected, got)
     assert got[-1]["action_is_pad"][-1] and not got[0]["action_is_pad"][1]  # windows cross the episode's end
 
 
@@ -73,16 +82,12 @@ def test_a_spawned_process_gets_the_fast_queries(root, tmp_path, lerobot_queries
     there must install the queries, and they must return what LeRobot's own code returns in this process."""
     ds, expected = items(root)
     assert dataset_queries.install()
-    picks = sorted({0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1})
-    (tmp_path / "in.pkl").write_bytes(pickle.dumps((ds, picks)))
+    (tmp_path / "in.pkl").write_bytes(pickle.dumps((ds, picks(ds))))
     subprocess.run([sys.executable, "-c", CHILD, str(tmp_path / "in.pkl"), str(tmp_path / "out.pkl")], check=True,
                    env={**os.environ, "HF_HUB_OFFLINE": "1"})
     module, got = pickle.loads((tmp_path / "out.pkl").read_bytes())
     assert module == "lerobot_hep.dataset_queries"
-    for want, have in zip(expected, got, strict=True):
-        for key, value in want.items():
-            if isinstance(value, torch.Tensor):
-                assert value.dtype == have[key].dtype and torch.equal(value, have[key]), key
+    assert_same_items(expected, got)
     dataset_queries.uninstall()
     assert "__reduce_ex__" not in DatasetReader.__dict__  # LeRobot's class inherits object's pickling again
 
