@@ -18,7 +18,9 @@ labels fall outside the workspace box (clamped onto the grid border), and how of
 near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
 one voxel apart (the ambiguity of closed-loop labels at a gripper change), and the fewest and most keyframes the
 rule finds in one episode (a spread: demos of one task segmented differently, e.g. a slow-down that falls just
-under ``keyframe_still_tolerance`` in some demos and just over it in others).
+under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause thresholds at which every
+episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``; keyframes closer than one voxel
+to the next count as one, ``distinct_keyframes_per_episode_range``).
 
 ``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
 one row with the keypose error and the position error of the executed actions (the first ``n_action_steps`` of each
@@ -42,6 +44,7 @@ from tqdm import tqdm
 
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.policy.configuration_hep import HEPConfig
+from lerobot_hep.policy.keyframes import consistent_still_tolerances, distinct_keyframes
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 from lerobot_hep.policy.voxelize import voxel_index
@@ -74,7 +77,6 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
     keyposes = table.keypose(torch.arange(n))
     outside = ~((keyposes >= lo) & (keyposes < hi)).all(-1)
     per_axis = {ax: int(((keyposes[:, i] < lo[i]) | (keyposes[:, i] >= hi[i])).sum()) for i, ax in enumerate("xyz")}
-    voxel = (hi - lo) / c.grid_size
     # occupancy of every frame on the high-level grid
     occupancy = []
     for i in range(n):
@@ -95,14 +97,23 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         near = torch.triu(iou >= iou_threshold, diagonal=1)
         dist = (keyposes[frames].unsqueeze(1) - keyposes[frames].unsqueeze(0)).norm(dim=-1)
         pairs += int(near.sum())
-        ambiguous += int((near & (dist > voxel.max())).sum())
+        ambiguous += int((near & (dist > c.keypose_resolution)).sum())
     counts = [len(k) for k in table.keyframes]
+    distinct = [
+        len(distinct_keyframes(k, positions, c.keypose_resolution))
+        for k, (positions, _) in zip(table.keyframes, table.episodes(), strict=True)
+    ]
     return {
         "frames": n,
         "keyframes_per_episode": sum(counts) / len(counts),
         # a spread means the rule splits episodes of one task differently (a pause found in some, missed in others):
         # the same phase of the task then has different keypose labels from one demo to the next
         "keyframes_per_episode_range": [min(counts), max(counts)],
+        # keyframes closer than one voxel to the next one merged (an arrival, then a wait at the final pose)
+        "distinct_keyframes_per_episode_range": [min(distinct), max(distinct)],
+        "still_tolerances_with_one_count": consistent_still_tolerances(
+            table.episodes(), c.keyframe_rule, c.keypose_resolution
+        ),
         "labels_outside_box": int(outside.sum()),
         "labels_outside_box_per_axis": per_axis,
         "near_identical_pairs": pairs,

@@ -32,6 +32,9 @@ def test_label_statistics_find_the_ambiguous_closed_loop_labels(dataset):
     assert 0 < stats["near_identical_pairs_with_labels_over_one_voxel_apart"] < stats["near_identical_pairs"]
     assert stats["labels_outside_box"] == 0 and stats["keyframes_per_episode"] == 4.0
     assert stats["keyframes_per_episode_range"] == [4, 4]
+    # the pause at the block and the gripper's closing there share one place: one distinct keyframe
+    assert stats["distinct_keyframes_per_episode_range"] == [3, 3]
+    assert 2e-3 in stats["still_tolerances_with_one_count"]  # consistent at the rule's own threshold
 
 
 def test_training_rows_carry_every_diagnostic(dataset, tmp_path):

@@ -238,6 +238,11 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
         return fields if self.use_equivariance else fields * self.group_order
 
     @property
+    def keypose_resolution(self) -> float:
+        """The largest edge (metres) of a high-level voxel: keyposes closer than this share one label cell."""
+        return max((hi - lo) / self.grid_size for lo, hi in zip(self.workspace_min, self.workspace_max, strict=True))
+
+    @property
     def keyframe_rule(self) -> KeyframeRule:
         return KeyframeRule(
             gripper_threshold=self.keyframe_gripper_threshold,

@@ -14,6 +14,7 @@ Everything here is deterministic; :class:`KeyframeTable` caches the discovered i
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -68,6 +69,48 @@ def discover_keyframes(positions: np.ndarray, gripper: np.ndarray, rule: Keyfram
     return keyframes
 
 
+# Pause thresholds (metres per step) tried when the default splits a task's episodes differently.
+STILL_TOLERANCE_CANDIDATES = (0.5e-3, 0.8e-3, 1e-3, 1.5e-3, 2e-3, 2.5e-3, 3e-3, 4e-3, 5e-3)
+
+
+def distinct_keyframes(keyframes: list[int], positions: np.ndarray, label_resolution: float) -> list[int]:
+    """The keyframes more than ``label_resolution`` metres from the next one (the last is always kept).
+
+    A pause just before the episode's end (an arm that arrives, then waits) adds a keyframe at the final pose's
+    place: its label is the same as the next one's to within the high level's resolution, so it is no new phase.
+    """
+    gaps = np.linalg.norm(np.diff(positions[keyframes], axis=0), axis=1)
+    return [k for k, gap in zip(keyframes[:-1], gaps, strict=True) if gap > label_resolution] + [keyframes[-1]]
+
+
+def consistent_still_tolerances(
+    episodes: list[tuple[np.ndarray, np.ndarray]],
+    rule: KeyframeRule,
+    label_resolution: float = 0.0,
+    candidates=STILL_TOLERANCE_CANDIDATES,
+) -> list[float]:
+    """The pause thresholds among ``candidates`` at which every episode gets the same number of distinct keyframes.
+
+    Where the gripper never changes, pauses are the only keyframes, and an expert that slows down near a sub-goal
+    without stopping is split at one threshold in some episodes and not in others: one phase of the task then has
+    different keypose labels from demo to demo. A threshold at which all counts agree labels each phase alike.
+
+    Args:
+        episodes: ``(positions (T, 3), gripper (T,))`` per episode, as :func:`discover_keyframes` takes them.
+        rule: the other parameters of the rule (its ``still_tolerance`` is replaced by each candidate).
+        label_resolution: keyframes this close (metres) to the next one count as one (:func:`distinct_keyframes`).
+    Returns:
+        The consistent candidates, ascending.
+    """
+    found = []
+    for tolerance in sorted(candidates):
+        trial = dataclasses.replace(rule, still_tolerance=tolerance)
+        counts = {len(distinct_keyframes(discover_keyframes(p, g, trial), p, label_resolution)) for p, g in episodes}
+        if len(counts) == 1:
+            found.append(tolerance)
+    return found
+
+
 def next_keyframe_per_step(keyframes: list[int], length: int) -> np.ndarray:
     """``(T,)`` index of the first keyframe strictly after each step (the last step maps to itself)."""
     kf = np.asarray(keyframes)
@@ -103,10 +146,13 @@ class KeyframeTable:
     ``delta_timestamps`` would fetch every extra frame from the dataset (milliseconds each, point clouds included).
 
     Keyframes are discovered once per dataset and rule and cached as ``<root>/hep_keyframes/<digest>.json`` (the
-    digest covers the rule and the data): delete that folder, or change the rule, to rediscover.
+    digest covers the rule and the data): delete that folder, or change the rule, to rediscover. Where episodes get
+    different numbers of distinct keyframes (:func:`distinct_keyframes`; ``label_resolution``: the high level's voxel
+    edge), a warning names the pause thresholds at which they would agree (:func:`consistent_still_tolerances`).
     """
 
-    def __init__(self, states: Tensor, actions: Tensor, episode_index: Tensor, rule: KeyframeRule, cache_dir=None):
+    def __init__(self, states: Tensor, actions: Tensor, episode_index: Tensor, rule: KeyframeRule, cache_dir=None,
+                 label_resolution: float = 0.0):
         if len(episode_index) and not bool((episode_index[1:] >= episode_index[:-1]).all()):
             raise ValueError("dataset frames must be stored episode by episode (global index order)")
         _, lengths = torch.unique_consecutive(episode_index, return_counts=True)
@@ -114,13 +160,12 @@ class KeyframeTable:
         lengths = lengths.tolist()
         payload = json.dumps([asdict(rule), lengths, float(actions.double().sum()), float(states.double().sum())])
         cache = Path(cache_dir) / f"{hashlib.sha256(payload.encode()).hexdigest()[:16]}.json" if cache_dir else None
+        self.states, self.actions = states.float(), actions.float()
+        self._spans = list(zip(starts, lengths, strict=True))
         if cache is not None and cache.exists():
             keyframes = json.loads(cache.read_text())["keyframes"]
         else:
-            keyframes = [
-                discover_keyframes(states[s : s + n, :3].numpy(), actions[s : s + n, -1].numpy(), rule)
-                for s, n in zip(starts, lengths, strict=True)
-            ]
+            keyframes = [discover_keyframes(positions, gripper, rule) for positions, gripper in self.episodes()]
             if cache is not None:
                 try:
                     cache.parent.mkdir(parents=True, exist_ok=True)
@@ -128,7 +173,24 @@ class KeyframeTable:
                 except OSError as err:  # a read-only dataset still trains; it just rediscovers next time
                     logging.warning("could not cache keyframes in %s: %s", cache, err)
         self.keyframes: list[list[int]] = keyframes
-        self.states, self.actions = states.float(), actions.float()
+        episodes = self.episodes()
+        per_episode = [
+            len(distinct_keyframes(k, positions, label_resolution))
+            for k, (positions, _) in zip(keyframes, episodes, strict=True)
+        ]
+        if per_episode and min(per_episode) != max(per_episode):
+            consistent = consistent_still_tolerances(episodes, rule, label_resolution)
+            advice = (
+                "Every episode gets the same count at --policy.keyframe_still_tolerance="
+                + " or ".join(f"{t:g}" for t in consistent)
+                if consistent
+                else "No tried threshold gives every episode the same count"
+            )
+            logging.warning(
+                "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step: the demos "
+                "are split into phases differently, so one phase can get different keypose labels from demo to demo. "
+                "%s (docs/design.md, 'Keyframes')", min(per_episode), max(per_episode), rule.still_tolerance, advice,
+            )
         counts = torch.tensor(lengths)
         self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)
         self.episode_end = self.episode_start + torch.repeat_interleave(counts, counts) - 1
@@ -139,8 +201,14 @@ class KeyframeTable:
             ]
         )
 
+    def episodes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(positions (T, 3), gripper commands (T,))`` of each episode, the inputs of :func:`discover_keyframes`."""
+        return [(self.states[s : s + n, :3].numpy(), self.actions[s : s + n, -1].numpy()) for s, n in self._spans]
+
     @classmethod
-    def from_dataset_root(cls, root, rule: KeyframeRule = KeyframeRule()) -> KeyframeTable:
+    def from_dataset_root(
+        cls, root, rule: KeyframeRule = KeyframeRule(), label_resolution: float = 0.0
+    ) -> KeyframeTable:
         """Read the low-dimensional columns of a LeRobot v3 dataset (never its point clouds or videos)."""
         import pyarrow.parquet as pq
 
@@ -155,7 +223,8 @@ class KeyframeTable:
         if not torch.equal(index[order], torch.arange(len(order))):
             raise ValueError(f"{root}: frame indices are not contiguous from 0")
         column = lambda name: torch.as_tensor(np.stack(table.column(name).to_numpy(zero_copy_only=False)))[order]  # noqa: E731
-        return cls(column(OBS_STATE), column(ACTION), column("episode_index"), rule, root / "hep_keyframes")
+        return cls(column(OBS_STATE), column(ACTION), column("episode_index"), rule, root / "hep_keyframes",
+                   label_resolution)
 
     def _frames(self, index: Tensor, offsets: Tensor) -> Tensor:
         """``(B, L)`` frame indices ``index + offsets``, clamped to each frame's episode (edge padding)."""

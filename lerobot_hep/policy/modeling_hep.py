@@ -194,7 +194,9 @@ class HEPPolicy(PreTrainedPolicy):
                     "HEP builds its training targets from the training dataset: build the policy with "
                     "dataset_meta= (lerobot-train does) or call policy.use_keyframes_from(dataset_root)"
                 )
-            self._keyframes = KeyframeTable.from_dataset_root(self._dataset_root, self.config.keyframe_rule)
+            self._keyframes = KeyframeTable.from_dataset_root(
+                self._dataset_root, self.config.keyframe_rule, self.config.keypose_resolution
+            )
             if self._target_stats is None:
                 self._target_stats = equivariant_normalization_stats(load_stats(self._dataset_root), self.config)
         return self._keyframes

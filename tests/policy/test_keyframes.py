@@ -7,7 +7,9 @@ import torch
 from lerobot_hep.policy.keyframes import (
     KeyframeRule,
     KeyframeTable,
+    consistent_still_tolerances,
     discover_keyframes,
+    distinct_keyframes,
     next_keyframe_per_step,
     resample_segments,
 )
@@ -66,6 +68,56 @@ def test_resample_segments_keeps_ends_and_is_linear():
     assert torch.allclose(out[1, :, 0], torch.tensor([0.0, 2.25, 4.5, 6.75, 9]))
     # a zero-length segment (at the keyframe itself) repeats the keyframe action
     assert torch.allclose(resample_segments(chunk, torch.tensor([0, 0]), 3)[..., 0], torch.zeros(2, 3))
+
+
+def slow_down_trajectory(slowest: float):
+    """10 mm steps, 3 steps at ``slowest`` metres per step (a sub-goal approached without stopping), 10 mm steps."""
+    speeds = [0.01] * 8 + [slowest] * 3 + [0.01] * 8
+    pos = np.concatenate([np.zeros((1, 3)), np.cumsum([[v, 0.0, 0.0] for v in speeds], axis=0)])
+    return pos, np.zeros(len(pos))
+
+
+def test_consistent_still_tolerances_and_the_table_warning(caplog):
+    # One demo slows to 1.4 mm/step, the other to 2.6: the default 2 mm splits only the first at its slow-down.
+    episodes = [slow_down_trajectory(1.4e-3), slow_down_trajectory(2.6e-3)]
+    assert [len(discover_keyframes(p, g)) for p, g in episodes] == [2, 1]
+    # at most 1 mm neither demo pauses, from 3 mm both do; 1.5-2.5 mm splits them
+    assert consistent_still_tolerances(episodes, KeyframeRule()) == [0.5e-3, 0.8e-3, 1e-3, 3e-3, 4e-3, 5e-3]
+    assert consistent_still_tolerances(episodes, KeyframeRule(), candidates=[2e-3]) == []
+    n = len(episodes[0][0])
+    states = torch.zeros(2 * n, 10)
+    states[:, :3] = torch.from_numpy(np.concatenate([p for p, _ in episodes]))
+    episode_index = torch.cat([torch.zeros(n), torch.ones(n)]).long()
+    with caplog.at_level("WARNING"):
+        table = KeyframeTable(states, states.clone(), episode_index, KeyframeRule())
+    assert [len(k) for k in table.keyframes] == [2, 1]
+    assert "range from 1 to 2" in caplog.text
+    assert "keyframe_still_tolerance=0.0005 or 0.0008 or 0.001 or 0.003" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        KeyframeTable(states, states.clone(), episode_index, KeyframeRule(still_tolerance=3e-3))
+    assert caplog.text == ""  # consistent: no warning
+
+
+def test_a_wait_at_the_final_pose_is_no_distinct_keyframe(caplog):
+    # arrive after 10 steps and wait 5 (a keyframe at the arrival, 0 m from the last step's pose), against an episode
+    # that ends on arrival: two keyframes against one, but the same labels
+    arrive = np.cumsum(np.full((11, 3), [0.01, 0.0, 0.0]), axis=0)
+    waits, ends = np.concatenate([arrive, arrive[-1:].repeat(5, 0)]), arrive
+    assert discover_keyframes(waits, np.zeros(len(waits))) == [11, 15]
+    assert distinct_keyframes([11, 15], waits, 0.0) == [15]
+    assert distinct_keyframes([5, 15], waits, 0.025) == [5, 15]  # 5 cm apart: two phases
+    assert distinct_keyframes([5, 15], waits, 0.1) == [15]
+    states = torch.zeros(len(waits) + len(ends), 10)
+    states[:, :3] = torch.from_numpy(np.concatenate([waits, ends]))
+    episode_index = torch.tensor([0] * len(waits) + [1] * len(ends))
+    with caplog.at_level("WARNING"):
+        KeyframeTable(states, states.clone(), episode_index, KeyframeRule(), label_resolution=0.01)
+    assert caplog.text == ""
+    with caplog.at_level("WARNING"):
+        # -1: every keyframe counts, even one 0 m from the next
+        KeyframeTable(states, states.clone(), episode_index, KeyframeRule(), label_resolution=-1.0)
+    assert "range from 1 to 2" in caplog.text
 
 
 def test_table_targets_and_cache(tmp_path):
