@@ -76,8 +76,9 @@ STILL_TOLERANCE_CANDIDATES = (0.5e-3, 0.8e-3, 1e-3, 1.5e-3, 2e-3, 2.5e-3, 3e-3, 
 def distinct_keyframes(keyframes: list[int], positions: np.ndarray, label_resolution: float) -> list[int]:
     """The keyframes more than ``label_resolution`` metres from the next one (the last is always kept).
 
-    A pause just before the episode's end (an arm that arrives, then waits) adds a keyframe at the final pose's
-    place: its label is the same as the next one's to within the high level's resolution, so it is no new phase.
+    An arm that arrives and then waits until the episode ends, or closes its gripper where it paused, adds a keyframe
+    at the next one's place: the same keypose label to within the high level's resolution, so no new phase.
+    ``positions``: ``(T, 3)``; only distances enter, so the result is invariant to rigid motions of the trajectory.
     """
     gaps = np.linalg.norm(np.diff(positions[keyframes], axis=0), axis=1)
     return [k for k, gap in zip(keyframes[:-1], gaps, strict=True) if gap > label_resolution] + [keyframes[-1]]
