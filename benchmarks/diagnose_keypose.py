@@ -44,7 +44,7 @@ from tqdm import tqdm
 
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.policy.configuration_hep import HEPConfig
-from lerobot_hep.policy.keyframes import consistent_still_tolerances, distinct_keyframes
+from lerobot_hep.policy.keyframes import consistent_still_tolerances
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 from lerobot_hep.policy.voxelize import voxel_index
@@ -99,10 +99,7 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         pairs += int(near.sum())
         ambiguous += int((near & (dist > c.keypose_resolution)).sum())
     counts = [len(k) for k in table.keyframes]
-    distinct = [
-        len(distinct_keyframes(k, positions, c.keypose_resolution))
-        for k, (positions, _) in zip(table.keyframes, table.episodes(), strict=True)
-    ]
+    distinct = table.distinct_counts  # the policy's table merges keyframes within c.keypose_resolution
     return {
         "frames": n,
         "keyframes_per_episode": sum(counts) / len(counts),

@@ -239,7 +239,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
 
     @property
     def keypose_resolution(self) -> float:
-        """The largest edge (metres) of a high-level voxel: keyposes closer than this share one label cell."""
+        """The largest edge (metres) of a high-level voxel: the resolution at which keypose labels are told apart."""
         return max((hi - lo) / self.grid_size for lo, hi in zip(self.workspace_min, self.workspace_max, strict=True))
 
     @property

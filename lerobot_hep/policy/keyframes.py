@@ -175,11 +175,13 @@ class KeyframeTable:
                     logging.warning("could not cache keyframes in %s: %s", cache, err)
         self.keyframes: list[list[int]] = keyframes
         episodes = self.episodes()
-        per_episode = [
+        # per episode, the keyframes more than label_resolution from the next one (distinct_keyframes)
+        self.distinct_counts: list[int] = [
             len(distinct_keyframes(k, positions, label_resolution))
             for k, (positions, _) in zip(keyframes, episodes, strict=True)
         ]
-        if per_episode and min(per_episode) != max(per_episode):
+        fewest, most = min(self.distinct_counts, default=0), max(self.distinct_counts, default=0)
+        if fewest != most:
             consistent = consistent_still_tolerances(episodes, rule, label_resolution)
             advice = (
                 "Every episode gets the same count at --policy.keyframe_still_tolerance="
@@ -190,7 +192,7 @@ class KeyframeTable:
             logging.warning(
                 "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step: the demos "
                 "are split into phases differently, so one phase can get different keypose labels from demo to demo. "
-                "%s (docs/design.md, 'Keyframes')", min(per_episode), max(per_episode), rule.still_tolerance, advice,
+                "%s (docs/design.md, 'Keyframes')", fewest, most, rule.still_tolerance, advice,
             )
         counts = torch.tensor(lengths)
         self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)

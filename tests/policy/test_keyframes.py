@@ -112,8 +112,8 @@ def test_a_wait_at_the_final_pose_is_no_distinct_keyframe(caplog):
     states[:, :3] = torch.from_numpy(np.concatenate([waits, ends]))
     episode_index = torch.tensor([0] * len(waits) + [1] * len(ends))
     with caplog.at_level("WARNING"):
-        KeyframeTable(states, states.clone(), episode_index, KeyframeRule(), label_resolution=0.01)
-    assert caplog.text == ""
+        table = KeyframeTable(states, states.clone(), episode_index, KeyframeRule(), label_resolution=0.01)
+    assert table.keyframes == [[11, 15], [10]] and table.distinct_counts == [1, 1] and caplog.text == ""
     with caplog.at_level("WARNING"):
         # -1: every keyframe counts, even one 0 m from the next
         KeyframeTable(states, states.clone(), episode_index, KeyframeRule(), label_resolution=-1.0)
