@@ -44,7 +44,6 @@ from tqdm import tqdm
 
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.policy.configuration_hep import HEPConfig
-from lerobot_hep.policy.keyframes import consistent_still_tolerances
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 from lerobot_hep.policy.voxelize import voxel_index
@@ -99,7 +98,6 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         pairs += int(near.sum())
         ambiguous += int((near & (dist > c.keypose_resolution)).sum())
     counts = [len(k) for k in table.keyframes]
-    distinct = table.distinct_counts  # the policy's table merges keyframes within c.keypose_resolution
     return {
         "frames": n,
         "keyframes_per_episode": sum(counts) / len(counts),
@@ -107,10 +105,8 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         # the same phase of the task then has different keypose labels from one demo to the next
         "keyframes_per_episode_range": [min(counts), max(counts)],
         # keyframes closer than one voxel to the next one merged (an arrival, then a wait at the final pose)
-        "distinct_keyframes_per_episode_range": [min(distinct), max(distinct)],
-        "still_tolerances_with_one_count": consistent_still_tolerances(
-            table.episodes(), c.keyframe_rule, c.keypose_resolution
-        ),
+        "distinct_keyframes_per_episode_range": [min(table.distinct_counts), max(table.distinct_counts)],
+        "still_tolerances_with_one_count": table.still_tolerances_with_one_count,
         "labels_outside_box": int(outside.sum()),
         "labels_outside_box_per_axis": per_axis,
         "near_identical_pairs": pairs,

@@ -15,6 +15,7 @@ Everything here is deterministic; :class:`KeyframeTable` caches the discovered i
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -174,15 +175,15 @@ class KeyframeTable:
                 except OSError as err:  # a read-only dataset still trains; it just rediscovers next time
                     logging.warning("could not cache keyframes in %s: %s", cache, err)
         self.keyframes: list[list[int]] = keyframes
-        episodes = self.episodes()
+        self.rule, self.label_resolution = rule, label_resolution
         # per episode, the keyframes more than label_resolution from the next one (distinct_keyframes)
         self.distinct_counts: list[int] = [
             len(distinct_keyframes(k, positions, label_resolution))
-            for k, (positions, _) in zip(keyframes, episodes, strict=True)
+            for k, (positions, _) in zip(keyframes, self.episodes(), strict=True)
         ]
         fewest, most = min(self.distinct_counts, default=0), max(self.distinct_counts, default=0)
         if fewest != most:
-            consistent = consistent_still_tolerances(episodes, rule, label_resolution)
+            consistent = self.still_tolerances_with_one_count
             advice = (
                 "Every episode gets the same count at --policy.keyframe_still_tolerance="
                 + " or ".join(f"{t:g}" for t in consistent)
@@ -203,6 +204,11 @@ class KeyframeTable:
                 for kf, s, n in zip(keyframes, starts, lengths, strict=True)
             ]
         )
+
+    @functools.cached_property
+    def still_tolerances_with_one_count(self) -> list[float]:
+        """The pause thresholds at which this dataset's episodes get equal distinct counts (computed once)."""
+        return consistent_still_tolerances(self.episodes(), self.rule, self.label_resolution)
 
     def episodes(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """``(positions (T, 3), gripper commands (T,))`` of each episode, the inputs of :func:`discover_keyframes`."""

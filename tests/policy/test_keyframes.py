@@ -77,6 +77,14 @@ def slow_down_trajectory(slowest: float):
     return pos, np.zeros(len(pos))
 
 
+def table_of(trajectories: list[np.ndarray], **kwargs) -> KeyframeTable:
+    """A table of episodes with these ``(T, 3)`` positions, an open gripper, and actions equal to the states."""
+    states = torch.zeros(sum(map(len, trajectories)), 10)
+    states[:, :3] = torch.from_numpy(np.concatenate(trajectories))
+    episode_index = torch.cat([torch.full((len(t),), i) for i, t in enumerate(trajectories)])
+    return KeyframeTable(states, states.clone(), episode_index, **kwargs)
+
+
 def test_consistent_still_tolerances_and_the_table_warning(caplog):
     # One demo slows to 1.4 mm/step, the other to 2.6: the default 2 mm splits only the first at its slow-down.
     episodes = [slow_down_trajectory(1.4e-3), slow_down_trajectory(2.6e-3)]
@@ -84,18 +92,14 @@ def test_consistent_still_tolerances_and_the_table_warning(caplog):
     # at most 1 mm neither demo pauses, from 3 mm both do; 1.5-2.5 mm splits them
     assert consistent_still_tolerances(episodes, KeyframeRule()) == [0.5e-3, 0.8e-3, 1e-3, 3e-3, 4e-3, 5e-3]
     assert consistent_still_tolerances(episodes, KeyframeRule(), candidates=[2e-3]) == []
-    n = len(episodes[0][0])
-    states = torch.zeros(2 * n, 10)
-    states[:, :3] = torch.from_numpy(np.concatenate([p for p, _ in episodes]))
-    episode_index = torch.cat([torch.zeros(n), torch.ones(n)]).long()
     with caplog.at_level("WARNING"):
-        table = KeyframeTable(states, states.clone(), episode_index, KeyframeRule())
+        table = table_of([p for p, _ in episodes], rule=KeyframeRule())
     assert [len(k) for k in table.keyframes] == [2, 1]
     assert "range from 1 to 2" in caplog.text
     assert "keyframe_still_tolerance=0.0005 or 0.0008 or 0.001 or 0.003" in caplog.text
     caplog.clear()
     with caplog.at_level("WARNING"):
-        KeyframeTable(states, states.clone(), episode_index, KeyframeRule(still_tolerance=3e-3))
+        table_of([p for p, _ in episodes], rule=KeyframeRule(still_tolerance=3e-3))
     assert caplog.text == ""  # consistent: no warning
 
 
@@ -108,15 +112,11 @@ def test_a_wait_at_the_final_pose_is_no_distinct_keyframe(caplog):
     assert distinct_keyframes([11, 15], waits, 0.0) == [15]
     assert distinct_keyframes([5, 15], waits, 0.025) == [5, 15]  # 5 cm apart: two phases
     assert distinct_keyframes([5, 15], waits, 0.1) == [15]
-    states = torch.zeros(len(waits) + len(ends), 10)
-    states[:, :3] = torch.from_numpy(np.concatenate([waits, ends]))
-    episode_index = torch.tensor([0] * len(waits) + [1] * len(ends))
     with caplog.at_level("WARNING"):
-        table = KeyframeTable(states, states.clone(), episode_index, KeyframeRule(), label_resolution=0.01)
+        table = table_of([waits, ends], rule=KeyframeRule(), label_resolution=0.01)
     assert table.keyframes == [[11, 15], [10]] and table.distinct_counts == [1, 1] and caplog.text == ""
     with caplog.at_level("WARNING"):
-        # -1: every keyframe counts, even one 0 m from the next
-        KeyframeTable(states, states.clone(), episode_index, KeyframeRule(), label_resolution=-1.0)
+        table_of([waits, ends], rule=KeyframeRule(), label_resolution=-1.0)  # -1: even keyframes 0 m apart count
     assert "range from 1 to 2" in caplog.text
 
 
