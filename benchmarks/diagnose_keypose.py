@@ -19,8 +19,10 @@ near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry
 one voxel apart (the ambiguity of closed-loop labels at a gripper change), and the fewest and most keyframes the
 rule finds in one episode (a spread: demos of one task segmented differently, e.g. a slow-down that falls just
 under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause thresholds at which every
-episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``; keyframes closer than one voxel
-to the next count as one, ``distinct_keyframes_per_episode_range``).
+episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``, each with that count; keyframes
+closer than one voxel to the next count as one, ``distinct_keyframes_per_episode_range``). The ranges are those at the
+threshold training uses (``still_tolerance_used``: the configured one, or the one ``keyframe_choose_still_tolerance``
+picked).
 
 ``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
 one row with the keypose error and the position error of the executed actions (the first ``n_action_steps`` of each
@@ -106,6 +108,8 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         "keyframes_per_episode_range": [min(counts), max(counts)],
         # keyframes closer than one voxel to the next one merged (an arrival, then a wait at the final pose)
         "distinct_keyframes_per_episode_range": [min(table.distinct_counts), max(table.distinct_counts)],
+        "still_tolerance_used": table.rule.still_tolerance,
+        # JSON keys are strings: {"0.0025": 3, ...}
         "still_tolerances_with_one_count": table.still_tolerances_with_one_count,
         "labels_outside_box": int(outside.sum()),
         "labels_outside_box_per_axis": per_axis,

@@ -151,6 +151,8 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     # --- Keyframe discovery (PerAct's rule; docs/design.md, "Keyframes") -------------------------------------------
     keyframe_gripper_threshold: float = 0.5  # gripper command above this is "closed"
     keyframe_still_tolerance: float = 2e-3  # metres per step below which the arm is at rest
+    # where demos get different numbers of keyframes at that threshold, use the nearest one giving all the same (>= 2)
+    keyframe_choose_still_tolerance: bool = True
     keyframe_stable_steps: int = 2  # steps the gripper must be unchanged before a pause counts
     keyframe_min_gap: int = 4  # steps after a keyframe in which a pause is not a new keyframe
 

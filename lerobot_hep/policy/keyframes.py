@@ -90,7 +90,7 @@ def consistent_still_tolerances(
     rule: KeyframeRule,
     label_resolution: float = 0.0,
     candidates=STILL_TOLERANCE_CANDIDATES,
-) -> list[float]:
+) -> dict[float, int]:
     """The pause thresholds among ``candidates`` at which every episode gets the same number of distinct keyframes.
 
     Where the gripper never changes, pauses are the only keyframes, and an expert that slows down near a sub-goal
@@ -102,15 +102,27 @@ def consistent_still_tolerances(
         rule: the other parameters of the rule (its ``still_tolerance`` is replaced by each candidate).
         label_resolution: keyframes this close (metres) to the next one count as one (:func:`distinct_keyframes`).
     Returns:
-        The consistent candidates, ascending.
+        ``{threshold: the count every episode gets}`` for the consistent candidates, ascending.
     """
-    found = []
+    found = {}
     for tolerance in sorted(candidates):
         trial = dataclasses.replace(rule, still_tolerance=tolerance)
         counts = {len(distinct_keyframes(discover_keyframes(p, g, trial), p, label_resolution)) for p, g in episodes}
         if len(counts) == 1:
-            found.append(tolerance)
+            found[tolerance] = counts.pop()
     return found
+
+
+def still_tolerance_with_subgoals(consistent: dict[float, int], reference: float) -> float | None:
+    """The threshold of ``consistent`` (:func:`consistent_still_tolerances`) nearest ``reference`` that gives every
+    episode at least two distinct keyframes, or ``None`` where none does.
+
+    A single keyframe, the final pose, leaves the whole task to the low level: on Meta-World's door-open, a threshold
+    at which every demo got only that one scored below the default's mixed split (docs/design.md, "Keyframes"), so a
+    consistent split counts only where it still has a sub-goal. Ties go to the smaller threshold (fewer pauses).
+    """
+    useful = [t for t, count in consistent.items() if count >= 2]
+    return min(useful, key=lambda t: (abs(t - reference), t), default=None)
 
 
 def next_keyframe_per_step(keyframes: list[int], length: int) -> np.ndarray:
@@ -150,20 +162,62 @@ class KeyframeTable:
     Keyframes are discovered once per dataset and rule and cached as ``<root>/hep_keyframes/<digest>.json`` (the
     digest covers the rule and the data): delete that folder, or change the rule, to rediscover. Where episodes get
     different numbers of distinct keyframes (:func:`distinct_keyframes`; ``label_resolution``: the high level's voxel
-    edge), a warning names the pause thresholds at which they would agree (:func:`consistent_still_tolerances`).
+    edge), ``choose_still_tolerance`` switches to the nearest pause threshold at which they agree on two or more
+    (:func:`still_tolerance_with_subgoals`; ``rule`` then holds the threshold used); where the counts still differ, a
+    warning names the thresholds at which they would agree (:func:`consistent_still_tolerances`).
     """
 
     def __init__(self, states: Tensor, actions: Tensor, episode_index: Tensor, rule: KeyframeRule, cache_dir=None,
-                 label_resolution: float = 0.0):
+                 label_resolution: float = 0.0, choose_still_tolerance: bool = False):
         if len(episode_index) and not bool((episode_index[1:] >= episode_index[:-1]).all()):
             raise ValueError("dataset frames must be stored episode by episode (global index order)")
         _, lengths = torch.unique_consecutive(episode_index, return_counts=True)
         starts = (torch.cumsum(lengths, 0) - lengths).tolist()
         lengths = lengths.tolist()
-        payload = json.dumps([asdict(rule), lengths, float(actions.double().sum()), float(states.double().sum())])
-        cache = Path(cache_dir) / f"{hashlib.sha256(payload.encode()).hexdigest()[:16]}.json" if cache_dir else None
         self.states, self.actions = states.float(), actions.float()
         self._spans = list(zip(starts, lengths, strict=True))
+        self._cache_dir = cache_dir
+        self._data_digest = [lengths, float(actions.double().sum()), float(states.double().sum())]  # cache key
+        self.label_resolution = label_resolution
+        self._use_rule(rule)
+        if choose_still_tolerance and self.counts_differ:
+            chosen = still_tolerance_with_subgoals(self.still_tolerances_with_one_count, rule.still_tolerance)
+            if chosen is not None:
+                logging.info(
+                    "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step; using "
+                    "%g, at which every episode gets %d (keyframe_choose_still_tolerance; docs/design.md, "
+                    "'Keyframes')", *self.distinct_count_range, rule.still_tolerance, chosen,
+                    self.still_tolerances_with_one_count[chosen],
+                )
+                self._use_rule(dataclasses.replace(rule, still_tolerance=chosen))
+        if self.counts_differ:
+            consistent = self.still_tolerances_with_one_count
+            advice = (
+                "Every episode gets the same count at --policy.keyframe_still_tolerance="
+                + " or ".join(f"{t:g} ({count} each)" for t, count in consistent.items())
+                if consistent
+                else "No tried threshold gives every episode the same count"
+            )
+            logging.warning(
+                "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step: the demos "
+                "are split into phases differently, so one phase can get different keypose labels from demo to demo. "
+                "%s (docs/design.md, 'Keyframes')", *self.distinct_count_range, self.rule.still_tolerance, advice,
+            )
+        counts = torch.tensor(lengths)
+        self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)
+        self.episode_end = self.episode_start + torch.repeat_interleave(counts, counts) - 1
+        self.next_keyframe = torch.cat(
+            [
+                torch.from_numpy(next_keyframe_per_step(kf, n)) + s
+                for kf, s, n in zip(self.keyframes, starts, lengths, strict=True)
+            ]
+        )
+
+    def _use_rule(self, rule: KeyframeRule) -> None:
+        """Discover (or read from the cache) every episode's keyframes under ``rule`` and count the distinct ones."""
+        payload = json.dumps([asdict(rule), *self._data_digest])
+        cache = (Path(self._cache_dir) / f"{hashlib.sha256(payload.encode()).hexdigest()[:16]}.json"
+                 if self._cache_dir else None)
         if cache is not None and cache.exists():
             keyframes = json.loads(cache.read_text())["keyframes"]
         else:
@@ -174,40 +228,26 @@ class KeyframeTable:
                     cache.write_text(json.dumps({"rule": asdict(rule), "keyframes": keyframes}))
                 except OSError as err:  # a read-only dataset still trains; it just rediscovers next time
                     logging.warning("could not cache keyframes in %s: %s", cache, err)
-        self.keyframes: list[list[int]] = keyframes
-        self.rule, self.label_resolution = rule, label_resolution
+        self.rule, self.keyframes = rule, keyframes
         # per episode, the keyframes more than label_resolution from the next one (distinct_keyframes)
         self.distinct_counts: list[int] = [
-            len(distinct_keyframes(k, positions, label_resolution))
+            len(distinct_keyframes(k, positions, self.label_resolution))
             for k, (positions, _) in zip(keyframes, self.episodes(), strict=True)
         ]
-        fewest, most = min(self.distinct_counts, default=0), max(self.distinct_counts, default=0)
-        if fewest != most:
-            consistent = self.still_tolerances_with_one_count
-            advice = (
-                "Every episode gets the same count at --policy.keyframe_still_tolerance="
-                + " or ".join(f"{t:g}" for t in consistent)
-                if consistent
-                else "No tried threshold gives every episode the same count"
-            )
-            logging.warning(
-                "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step: the demos "
-                "are split into phases differently, so one phase can get different keypose labels from demo to demo. "
-                "%s (docs/design.md, 'Keyframes')", fewest, most, rule.still_tolerance, advice,
-            )
-        counts = torch.tensor(lengths)
-        self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)
-        self.episode_end = self.episode_start + torch.repeat_interleave(counts, counts) - 1
-        self.next_keyframe = torch.cat(
-            [
-                torch.from_numpy(next_keyframe_per_step(kf, n)) + s
-                for kf, s, n in zip(keyframes, starts, lengths, strict=True)
-            ]
-        )
+
+    @property
+    def distinct_count_range(self) -> tuple[int, int]:
+        return min(self.distinct_counts, default=0), max(self.distinct_counts, default=0)
+
+    @property
+    def counts_differ(self) -> bool:
+        """Whether the episodes get different numbers of distinct keyframes (one phase, different labels)."""
+        fewest, most = self.distinct_count_range
+        return fewest != most
 
     @functools.cached_property
-    def still_tolerances_with_one_count(self) -> list[float]:
-        """The pause thresholds at which this dataset's episodes get equal distinct counts (computed once)."""
+    def still_tolerances_with_one_count(self) -> dict[float, int]:
+        """``{pause threshold: count}`` where this dataset's episodes get equal distinct counts (computed once)."""
         return consistent_still_tolerances(self.episodes(), self.rule, self.label_resolution)
 
     def episodes(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -216,7 +256,8 @@ class KeyframeTable:
 
     @classmethod
     def from_dataset_root(
-        cls, root, rule: KeyframeRule = KeyframeRule(), label_resolution: float = 0.0
+        cls, root, rule: KeyframeRule = KeyframeRule(), label_resolution: float = 0.0,
+        choose_still_tolerance: bool = False,
     ) -> KeyframeTable:
         """Read the low-dimensional columns of a LeRobot v3 dataset (never its point clouds or videos)."""
         import pyarrow.parquet as pq
@@ -233,7 +274,7 @@ class KeyframeTable:
             raise ValueError(f"{root}: frame indices are not contiguous from 0")
         column = lambda name: torch.as_tensor(np.stack(table.column(name).to_numpy(zero_copy_only=False)))[order]  # noqa: E731
         return cls(column(OBS_STATE), column(ACTION), column("episode_index"), rule, root / "hep_keyframes",
-                   label_resolution)
+                   label_resolution, choose_still_tolerance)
 
     def _frames(self, index: Tensor, offsets: Tensor) -> Tensor:
         """``(B, L)`` frame indices ``index + offsets``, clamped to each frame's episode (edge padding)."""

@@ -195,7 +195,8 @@ class HEPPolicy(PreTrainedPolicy):
                     "dataset_meta= (lerobot-train does) or call policy.use_keyframes_from(dataset_root)"
                 )
             self._keyframes = KeyframeTable.from_dataset_root(
-                self._dataset_root, self.config.keyframe_rule, self.config.keypose_resolution
+                self._dataset_root, self.config.keyframe_rule, self.config.keypose_resolution,
+                self.config.keyframe_choose_still_tolerance,
             )
             if self._target_stats is None:
                 self._target_stats = equivariant_normalization_stats(load_stats(self._dataset_root), self.config)

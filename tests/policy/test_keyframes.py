@@ -12,6 +12,7 @@ from lerobot_hep.policy.keyframes import (
     distinct_keyframes,
     next_keyframe_per_step,
     resample_segments,
+    still_tolerance_with_subgoals,
 )
 
 
@@ -90,17 +91,39 @@ def test_consistent_still_tolerances_and_the_table_warning(caplog):
     episodes = [slow_down_trajectory(1.4e-3), slow_down_trajectory(2.6e-3)]
     assert [len(discover_keyframes(p, g)) for p, g in episodes] == [2, 1]
     # at most 1 mm neither demo pauses, from 3 mm both do; 1.5-2.5 mm splits them
-    assert consistent_still_tolerances(episodes, KeyframeRule()) == [0.5e-3, 0.8e-3, 1e-3, 3e-3, 4e-3, 5e-3]
-    assert consistent_still_tolerances(episodes, KeyframeRule(), candidates=[2e-3]) == []
+    consistent = consistent_still_tolerances(episodes, KeyframeRule())
+    assert consistent == {0.5e-3: 1, 0.8e-3: 1, 1e-3: 1, 3e-3: 2, 4e-3: 2, 5e-3: 2}
+    assert consistent_still_tolerances(episodes, KeyframeRule(), candidates=[2e-3]) == {}
     with caplog.at_level("WARNING"):
         table = table_of([p for p, _ in episodes], rule=KeyframeRule())
     assert [len(k) for k in table.keyframes] == [2, 1]
     assert "range from 1 to 2" in caplog.text
-    assert "keyframe_still_tolerance=0.0005 or 0.0008 or 0.001 or 0.003" in caplog.text
+    advice = "keyframe_still_tolerance=0.0005 (1 each) or 0.0008 (1 each) or 0.001 (1 each) or 0.003 (2 each)"
+    assert advice in caplog.text
     caplog.clear()
     with caplog.at_level("WARNING"):
         table_of([p for p, _ in episodes], rule=KeyframeRule(still_tolerance=3e-3))
     assert caplog.text == ""  # consistent: no warning
+
+
+def test_the_table_chooses_the_nearest_consistent_threshold_with_a_subgoal(caplog):
+    slows_a_little, slows_more = (slow_down_trajectory(v)[0] for v in (2.6e-3, 1.4e-3))
+    # 1 mm and 3 mm are equally near 2 mm; only 3 mm keeps the slow-down as a sub-goal (2 keyframes each)
+    assert still_tolerance_with_subgoals({1e-3: 1, 3e-3: 2, 4e-3: 2}, 2e-3) == 3e-3
+    assert still_tolerance_with_subgoals({1e-3: 2, 3e-3: 2}, 2e-3) == 1e-3  # a tie goes to the smaller
+    assert still_tolerance_with_subgoals({1e-3: 1}, 2e-3) is None
+    with caplog.at_level("INFO"):
+        table = table_of([slows_more, slows_a_little], rule=KeyframeRule(), choose_still_tolerance=True)
+    assert table.rule.still_tolerance == 3e-3 and table.distinct_counts == [2, 2]
+    assert [len(k) for k in table.keyframes] == [2, 2] and table.next_keyframe.tolist()[0] == 9
+    assert "using 0.003, at which every episode gets 2" in caplog.text and "WARNING" not in caplog.text
+    # where the agreeing thresholds give only the final pose, the configured one stays, with the warning
+    never_slows = np.cumsum(np.full((20, 3), [0.01, 0.0, 0.0]), axis=0)
+    caplog.clear()
+    with caplog.at_level("INFO"):
+        table = table_of([slows_more, never_slows], rule=KeyframeRule(), choose_still_tolerance=True)
+    assert table.rule.still_tolerance == 2e-3 and table.distinct_counts == [2, 1]
+    assert "range from 1 to 2" in caplog.text and "using" not in caplog.text
 
 
 def test_a_wait_at_the_final_pose_is_no_distinct_keyframe(caplog):
