@@ -198,6 +198,8 @@ class HEPPolicy(PreTrainedPolicy):
                 self._dataset_root, self.config.keyframe_rule, self.config.keypose_resolution,
                 self.config.keyframe_choose_still_tolerance,
             )
+            # the saved config names the threshold the targets were built with (a chosen one stays chosen on reuse)
+            self.config.keyframe_still_tolerance = self._keyframes.rule.still_tolerance
             if self._target_stats is None:
                 self._target_stats = equivariant_normalization_stats(load_stats(self._dataset_root), self.config)
         return self._keyframes

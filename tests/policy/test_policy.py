@@ -233,6 +233,19 @@ def test_forward_without_dataset_names_the_fix(dataset):
         HEPPolicy(config).forward(pre(next(iter(dl))))
 
 
+def test_the_config_records_the_pause_threshold_training_chose(dataset):
+    # at 21 mm/step some synthetic demos count the slow start of their descent as a pause and others do not; their
+    # real pauses (standing still) agree at every candidate, and 5 mm is the nearest to 21 mm
+    policy = HEPPolicy(make_config(keyframe_still_tolerance=0.021))
+    policy.use_keyframes_from(dataset)
+    table = policy._keyframe_table()
+    assert policy.config.keyframe_still_tolerance == table.rule.still_tolerance == 5e-3
+    assert len(set(table.distinct_counts)) == 1
+    fixed = HEPPolicy(make_config(keyframe_still_tolerance=0.021, keyframe_choose_still_tolerance=False))
+    fixed.use_keyframes_from(dataset)
+    assert len(set(fixed._keyframe_table().distinct_counts)) == 2 and fixed.config.keyframe_still_tolerance == 0.021
+
+
 def test_save_load_reproduces_actions(tmp_path, dataset):
     from lerobot.policies.factory import make_pre_post_processors
 
