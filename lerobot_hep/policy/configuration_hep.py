@@ -155,6 +155,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keyframe_choose_still_tolerance: bool = True
     keyframe_stable_steps: int = 2  # steps the gripper must be unchanged before a pause counts
     keyframe_min_gap: int = 4  # steps after a keyframe in which a pause is not a new keyframe
+    keyframe_max_gap: int = 0  # add a keyframe wherever this many steps pass without one (0: never)
 
     # --- Normalization: fixed; only the gripper is scaled (SUPPORTED_NORMALIZATION; other mappings are refused) -----
     normalization_mapping: dict[str, NormalizationMode] = field(default_factory=lambda: dict(SUPPORTED_NORMALIZATION))
@@ -251,6 +252,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             still_tolerance=self.keyframe_still_tolerance,
             stable_steps=self.keyframe_stable_steps,
             min_gap=self.keyframe_min_gap,
+            max_gap=self.keyframe_max_gap,
         )
 
     # --- LeRobot contract --------------------------------------------------------------------------------------------

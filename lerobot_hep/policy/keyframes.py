@@ -36,6 +36,7 @@ class KeyframeRule:
     still_tolerance: float = 2e-3  # metres per step below which the end effector counts as at rest
     stable_steps: int = 2  # the gripper must be unchanged this many steps before a pause counts
     min_gap: int = 4  # steps after a keyframe during which a pause cannot start a new keyframe
+    max_gap: int = 0  # a keyframe is added wherever this many steps pass without one (0: never)
 
 
 def discover_keyframes(positions: np.ndarray, gripper: np.ndarray, rule: KeyframeRule = KeyframeRule()) -> list[int]:
@@ -46,7 +47,7 @@ def discover_keyframes(positions: np.ndarray, gripper: np.ndarray, rule: Keyfram
         gripper: ``(T,)`` gripper commands in ``[0, 1]``.
     Returns:
         Sorted step indices, always ending with ``T - 1``. Invariant to translations and z-rotations of the
-        trajectory (only speeds and gripper changes matter).
+        trajectory (only speeds, gripper changes and, with ``rule.max_gap``, step counts matter).
     """
     positions, gripper = np.asarray(positions, dtype=np.float64), np.asarray(gripper, dtype=np.float64)
     n = len(positions)
@@ -67,6 +68,13 @@ def discover_keyframes(positions: np.ndarray, gripper: np.ndarray, rule: Keyfram
             keyframes.append(t)
             last = t
     keyframes.append(n - 1)
+    if rule.max_gap > 0:  # sub-goals for an expert that never pauses: at most max_gap steps ahead
+        filled, previous = [], 0
+        for k in keyframes:
+            filled += range(previous + rule.max_gap, k, rule.max_gap)
+            filled.append(k)
+            previous = k
+        keyframes = filled
     return keyframes
 
 
@@ -180,7 +188,9 @@ class KeyframeTable:
         self._data_digest = [lengths, float(actions.double().sum()), float(states.double().sum())]  # cache key
         self.label_resolution = label_resolution
         self._use_rule(rule)
-        if choose_still_tolerance and self.counts_differ:
+        # with periodic keyframes (max_gap) the counts follow the episode lengths: their spread says nothing
+        pauses_only = rule.max_gap == 0
+        if choose_still_tolerance and pauses_only and self.counts_differ:
             chosen = still_tolerance_with_subgoals(self.still_tolerances_with_one_count, rule.still_tolerance)
             if chosen is not None:
                 logging.info(
@@ -190,7 +200,7 @@ class KeyframeTable:
                     self.still_tolerances_with_one_count[chosen],
                 )
                 self._use_rule(dataclasses.replace(rule, still_tolerance=chosen))
-        if self.counts_differ:
+        if pauses_only and self.counts_differ:
             consistent = self.still_tolerances_with_one_count
             advice = (
                 "Every episode gets the same count at --policy.keyframe_still_tolerance="

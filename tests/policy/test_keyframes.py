@@ -53,6 +53,17 @@ def test_min_gap_suppresses_jitter_pauses():
     assert 14 in discover_keyframes(jitter, gripper, KeyframeRule(min_gap=0))
 
 
+def test_max_gap_adds_keyframes_where_the_expert_does_not_pause(caplog):
+    pos, gripper = constructed_trajectory()  # keyframes 11, 20, 25 on their own
+    assert discover_keyframes(pos, gripper, KeyframeRule(max_gap=5)) == [5, 10, 11, 16, 20, 25]
+    assert discover_keyframes(pos, gripper, KeyframeRule(max_gap=30)) == [11, 20, 25]
+    # periodic keyframes follow the episode lengths: no threshold choice, no warning about differing counts
+    short, long = np.cumsum(np.full((12, 3), [0.01, 0.0, 0.0]), axis=0), np.cumsum(np.full((25, 3), [0.01, 0, 0]), 0)
+    with caplog.at_level("INFO"):
+        table = table_of([short, long], rule=KeyframeRule(max_gap=10), choose_still_tolerance=True)
+    assert table.keyframes == [[10, 11], [10, 20, 24]] and table.rule.max_gap == 10 and caplog.text == ""
+
+
 def test_empty_episode_is_an_error():
     with pytest.raises(ValueError, match="empty episode"):
         discover_keyframes(np.zeros((0, 3)), np.zeros(0))
