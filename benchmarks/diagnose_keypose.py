@@ -21,8 +21,8 @@ rule finds in one episode (a spread: demos of one task segmented differently, e.
 under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause thresholds at which every
 episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``, each with that count; keyframes
 closer than one voxel to the next count as one, ``distinct_keyframes_per_episode_range``). The ranges are those at the
-threshold training uses (``still_tolerance_used``: the configured one, or the one ``keyframe_choose_still_tolerance``
-picked).
+rule training uses (``still_tolerance_used`` and ``max_gap_used``: the configured ones, or those
+``keyframe_make_consistent`` picked).
 
 ``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
 one row with the keypose error and the position error of the executed actions (the first ``n_action_steps`` of each
@@ -109,6 +109,7 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         # keyframes closer than one voxel to the next one merged (an arrival, then a wait at the final pose)
         "distinct_keyframes_per_episode_range": [min(table.distinct_counts), max(table.distinct_counts)],
         "still_tolerance_used": table.rule.still_tolerance,
+        "max_gap_used": table.rule.max_gap,
         # JSON keys are strings: {"0.0025": 3, ...}
         "still_tolerances_with_one_count": table.still_tolerances_with_one_count,
         "labels_outside_box": int(outside.sum()),

@@ -35,7 +35,7 @@ def test_label_statistics_find_the_ambiguous_closed_loop_labels(dataset):
     # the pause at the block and the gripper's closing there share one place: one distinct keyframe
     assert stats["distinct_keyframes_per_episode_range"] == [3, 3]
     assert stats["still_tolerances_with_one_count"][2e-3] == 3  # consistent at the rule's own threshold, which stays
-    assert stats["still_tolerance_used"] == 2e-3
+    assert stats["still_tolerance_used"] == 2e-3 and stats["max_gap_used"] == 0
 
 
 def test_training_rows_carry_every_diagnostic(dataset, tmp_path):

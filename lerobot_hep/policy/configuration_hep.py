@@ -151,11 +151,13 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     # --- Keyframe discovery (PerAct's rule; docs/design.md, "Keyframes") -------------------------------------------
     keyframe_gripper_threshold: float = 0.5  # gripper command above this is "closed"
     keyframe_still_tolerance: float = 2e-3  # metres per step below which the arm is at rest
-    # where demos get different numbers of keyframes at that threshold, use the nearest one giving all the same (>= 2)
-    keyframe_choose_still_tolerance: bool = True
+    # where demos get different numbers of keyframes at that threshold, use the nearest one giving all the same (>= 2),
+    # or, where none does, keyframe_fallback_max_gap
+    keyframe_make_consistent: bool = True
+    keyframe_fallback_max_gap: int = 10  # steps between the keyframes added where no pause threshold gives sub-goals
     keyframe_stable_steps: int = 2  # steps the gripper must be unchanged before a pause counts
     keyframe_min_gap: int = 4  # steps after a keyframe in which a pause is not a new keyframe
-    keyframe_max_gap: int = 0  # add a keyframe wherever this many steps pass without one (0: never)
+    keyframe_max_gap: int = 0  # add a keyframe wherever this many steps pass without one (0: only as the fallback)
 
     # --- Normalization: fixed; only the gripper is scaled (SUPPORTED_NORMALIZATION; other mappings are refused) -----
     normalization_mapping: dict[str, NormalizationMode] = field(default_factory=lambda: dict(SUPPORTED_NORMALIZATION))

@@ -170,13 +170,14 @@ class KeyframeTable:
     Keyframes are discovered once per dataset and rule and cached as ``<root>/hep_keyframes/<digest>.json`` (the
     digest covers the rule and the data): delete that folder, or change the rule, to rediscover. Where episodes get
     different numbers of distinct keyframes (:func:`distinct_keyframes`; ``label_resolution``: the high level's voxel
-    edge), ``choose_still_tolerance`` switches to the nearest pause threshold at which they agree on two or more
-    (:func:`still_tolerance_with_subgoals`; ``rule`` then holds the threshold used); where the counts still differ, a
-    warning names the thresholds at which they would agree (:func:`consistent_still_tolerances`).
+    edge), ``make_consistent`` switches to the nearest pause threshold at which they agree on two or more
+    (:func:`still_tolerance_with_subgoals`) or, where there is none, adds a keyframe every ``fallback_max_gap`` steps
+    (``rule`` then holds the rule used); where the counts still differ, a warning names the thresholds at which they
+    would agree (:func:`consistent_still_tolerances`).
     """
 
     def __init__(self, states: Tensor, actions: Tensor, episode_index: Tensor, rule: KeyframeRule, cache_dir=None,
-                 label_resolution: float = 0.0, choose_still_tolerance: bool = False):
+                 label_resolution: float = 0.0, make_consistent: bool = False, fallback_max_gap: int = 0):
         if len(episode_index) and not bool((episode_index[1:] >= episode_index[:-1]).all()):
             raise ValueError("dataset frames must be stored episode by episode (global index order)")
         _, lengths = torch.unique_consecutive(episode_index, return_counts=True)
@@ -189,18 +190,25 @@ class KeyframeTable:
         self.label_resolution = label_resolution
         self._use_rule(rule)
         # with periodic keyframes (max_gap) the counts follow the episode lengths: their spread says nothing
-        pauses_only = rule.max_gap == 0
-        if choose_still_tolerance and pauses_only and self.counts_differ:
+        if make_consistent and rule.max_gap == 0 and self.counts_differ:
+            fewest, most = self.distinct_count_range
             chosen = still_tolerance_with_subgoals(self.still_tolerances_with_one_count, rule.still_tolerance)
             if chosen is not None:
                 logging.info(
                     "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step; using "
-                    "%g, at which every episode gets %d (keyframe_choose_still_tolerance; docs/design.md, "
-                    "'Keyframes')", *self.distinct_count_range, rule.still_tolerance, chosen,
-                    self.still_tolerances_with_one_count[chosen],
+                    "%g, at which every episode gets %d (keyframe_make_consistent; docs/design.md, 'Keyframes')",
+                    fewest, most, rule.still_tolerance, chosen, self.still_tolerances_with_one_count[chosen],
                 )
                 self._use_rule(dataclasses.replace(rule, still_tolerance=chosen))
-        if pauses_only and self.counts_differ:
+            elif fallback_max_gap > 0:
+                logging.info(
+                    "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step, and no "
+                    "pause threshold gives every episode the same sub-goals: adding a keyframe wherever %d steps pass "
+                    "without one (keyframe_fallback_max_gap; docs/design.md, 'Keyframes')",
+                    fewest, most, rule.still_tolerance, fallback_max_gap,
+                )
+                self._use_rule(dataclasses.replace(rule, max_gap=fallback_max_gap))
+        if self.rule.max_gap == 0 and self.counts_differ:
             consistent = self.still_tolerances_with_one_count
             advice = (
                 "Every episode gets the same count at --policy.keyframe_still_tolerance="
@@ -211,7 +219,8 @@ class KeyframeTable:
             logging.warning(
                 "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step: the demos "
                 "are split into phases differently, so one phase can get different keypose labels from demo to demo. "
-                "%s (docs/design.md, 'Keyframes')", *self.distinct_count_range, self.rule.still_tolerance, advice,
+                "%s, and --policy.keyframe_max_gap=N adds a keyframe wherever N steps pass without one "
+                "(docs/design.md, 'Keyframes')", *self.distinct_count_range, self.rule.still_tolerance, advice,
             )
         counts = torch.tensor(lengths)
         self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)
@@ -267,7 +276,7 @@ class KeyframeTable:
     @classmethod
     def from_dataset_root(
         cls, root, rule: KeyframeRule = KeyframeRule(), label_resolution: float = 0.0,
-        choose_still_tolerance: bool = False,
+        make_consistent: bool = False, fallback_max_gap: int = 0,
     ) -> KeyframeTable:
         """Read the low-dimensional columns of a LeRobot v3 dataset (never its point clouds or videos)."""
         import pyarrow.parquet as pq
@@ -284,7 +293,7 @@ class KeyframeTable:
             raise ValueError(f"{root}: frame indices are not contiguous from 0")
         column = lambda name: torch.as_tensor(np.stack(table.column(name).to_numpy(zero_copy_only=False)))[order]  # noqa: E731
         return cls(column(OBS_STATE), column(ACTION), column("episode_index"), rule, root / "hep_keyframes",
-                   label_resolution, choose_still_tolerance)
+                   label_resolution, make_consistent, fallback_max_gap)
 
     def _frames(self, index: Tensor, offsets: Tensor) -> Tensor:
         """``(B, L)`` frame indices ``index + offsets``, clamped to each frame's episode (edge padding)."""

@@ -196,10 +196,11 @@ class HEPPolicy(PreTrainedPolicy):
                 )
             self._keyframes = KeyframeTable.from_dataset_root(
                 self._dataset_root, self.config.keyframe_rule, self.config.keypose_resolution,
-                self.config.keyframe_choose_still_tolerance,
+                self.config.keyframe_make_consistent, self.config.keyframe_fallback_max_gap,
             )
-            # the saved config names the threshold the targets were built with (a chosen one stays chosen on reuse)
+            # the saved config names the rule the targets were built with (a chosen one stays chosen on reuse)
             self.config.keyframe_still_tolerance = self._keyframes.rule.still_tolerance
+            self.config.keyframe_max_gap = self._keyframes.rule.max_gap
             if self._target_stats is None:
                 self._target_stats = equivariant_normalization_stats(load_stats(self._dataset_root), self.config)
         return self._keyframes

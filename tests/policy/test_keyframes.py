@@ -60,7 +60,7 @@ def test_max_gap_adds_keyframes_where_the_expert_does_not_pause(caplog):
     # periodic keyframes follow the episode lengths: no threshold choice, no warning about differing counts
     short, long = np.cumsum(np.full((12, 3), [0.01, 0.0, 0.0]), axis=0), np.cumsum(np.full((25, 3), [0.01, 0, 0]), 0)
     with caplog.at_level("INFO"):
-        table = table_of([short, long], rule=KeyframeRule(max_gap=10), choose_still_tolerance=True)
+        table = table_of([short, long], rule=KeyframeRule(max_gap=10), make_consistent=True)
     assert table.keyframes == [[10, 11], [10, 20, 24]] and table.rule.max_gap == 10 and caplog.text == ""
 
 
@@ -124,17 +124,23 @@ def test_the_table_chooses_the_nearest_consistent_threshold_with_a_subgoal(caplo
     assert still_tolerance_with_subgoals({1e-3: 2, 3e-3: 2}, 2e-3) == 1e-3  # a tie goes to the smaller
     assert still_tolerance_with_subgoals({1e-3: 1}, 2e-3) is None
     with caplog.at_level("INFO"):
-        table = table_of([slows_more, slows_a_little], rule=KeyframeRule(), choose_still_tolerance=True)
+        table = table_of([slows_more, slows_a_little], rule=KeyframeRule(), make_consistent=True)
     assert table.rule.still_tolerance == 3e-3 and table.distinct_counts == [2, 2]
     assert [len(k) for k in table.keyframes] == [2, 2] and table.next_keyframe.tolist()[0] == 9
     assert "using 0.003, at which every episode gets 2" in caplog.text and "WARNING" not in caplog.text
-    # where the agreeing thresholds give only the final pose, the configured one stays, with the warning
+    # where the agreeing thresholds give only the final pose, the configured one stays, with the warning...
     never_slows = np.cumsum(np.full((20, 3), [0.01, 0.0, 0.0]), axis=0)
     caplog.clear()
     with caplog.at_level("INFO"):
-        table = table_of([slows_more, never_slows], rule=KeyframeRule(), choose_still_tolerance=True)
-    assert table.rule.still_tolerance == 2e-3 and table.distinct_counts == [2, 1]
-    assert "range from 1 to 2" in caplog.text and "using" not in caplog.text
+        table = table_of([slows_more, never_slows], rule=KeyframeRule(), make_consistent=True)
+    assert table.rule == KeyframeRule() and table.distinct_counts == [2, 1]
+    assert "range from 1 to 2" in caplog.text and "using" not in caplog.text and "keyframe_max_gap=N" in caplog.text
+    # ... unless a fallback gap is given: then a keyframe every 8 steps, and no warning
+    caplog.clear()
+    with caplog.at_level("INFO"):
+        table = table_of([slows_more, never_slows], rule=KeyframeRule(), make_consistent=True, fallback_max_gap=8)
+    assert table.rule == KeyframeRule(max_gap=8) and table.keyframes == [[8, 9, 17, 19], [8, 16, 19]]
+    assert "adding a keyframe wherever 8 steps pass" in caplog.text and "WARNING" not in caplog.text
 
 
 def test_a_wait_at_the_final_pose_is_no_distinct_keyframe(caplog):

@@ -241,7 +241,8 @@ def test_the_config_records_the_pause_threshold_training_chose(dataset):
     table = policy._keyframe_table()
     assert policy.config.keyframe_still_tolerance == table.rule.still_tolerance == 5e-3
     assert len(set(table.distinct_counts)) == 1
-    fixed = HEPPolicy(make_config(keyframe_still_tolerance=0.021, keyframe_choose_still_tolerance=False))
+    assert policy.config.keyframe_max_gap == 0
+    fixed = HEPPolicy(make_config(keyframe_still_tolerance=0.021, keyframe_make_consistent=False))
     fixed.use_keyframes_from(dataset)
     assert len(set(fixed._keyframe_table().distinct_counts)) == 2 and fixed.config.keyframe_still_tolerance == 0.021
 
