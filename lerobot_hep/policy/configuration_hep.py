@@ -151,9 +151,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     # --- Keyframe discovery (PerAct's rule; docs/design.md, "Keyframes") -------------------------------------------
     keyframe_gripper_threshold: float = 0.5  # gripper command above this is "closed"
     keyframe_still_tolerance: float = 2e-3  # metres per step below which the arm is at rest
-    # where demos get different numbers of keyframes at that threshold, use the nearest one giving all the same (>= 2),
-    # or, where none does, keyframe_fallback_max_gap
-    keyframe_make_consistent: bool = True
+    keyframe_make_consistent: bool = True  # demos split unlike: use an agreeing pause threshold, else the fallback gap
     keyframe_fallback_max_gap: int = 10  # steps between the keyframes added where no pause threshold gives sub-goals
     keyframe_stable_steps: int = 2  # steps the gripper must be unchanged before a pause counts
     keyframe_min_gap: int = 4  # steps after a keyframe in which a pause is not a new keyframe

@@ -256,6 +256,7 @@ class KeyframeTable:
 
     @property
     def distinct_count_range(self) -> tuple[int, int]:
+        """The fewest and the most distinct keyframes of one episode."""
         return min(self.distinct_counts, default=0), max(self.distinct_counts, default=0)
 
     @property
