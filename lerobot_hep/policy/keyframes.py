@@ -107,14 +107,15 @@ def consistent_still_tolerances(
 
     Args:
         episodes: ``(positions (T, 3), gripper (T,))`` per episode, as :func:`discover_keyframes` takes them.
-        rule: the other parameters of the rule (its ``still_tolerance`` is replaced by each candidate).
+        rule: the other parameters of the rule (its ``still_tolerance`` is replaced by each candidate, and periodic
+            keyframes, ``max_gap``, are left out: they follow the episode lengths).
         label_resolution: keyframes this close (metres) to the next one count as one (:func:`distinct_keyframes`).
     Returns:
         ``{threshold: the count every episode gets}`` for the consistent candidates, ascending.
     """
     found = {}
     for tolerance in sorted(candidates):
-        trial = dataclasses.replace(rule, still_tolerance=tolerance)
+        trial = dataclasses.replace(rule, still_tolerance=tolerance, max_gap=0)  # the pauses' split alone
         counts = {len(distinct_keyframes(discover_keyframes(p, g, trial), p, label_resolution)) for p, g in episodes}
         if len(counts) == 1:
             found[tolerance] = counts.pop()
@@ -189,26 +190,22 @@ class KeyframeTable:
         self._data_digest = [lengths, float(actions.double().sum()), float(states.double().sum())]  # cache key
         self.label_resolution = label_resolution
         self._use_rule(rule)
+        fewest, most = self.distinct_count_range
+        spread = (f"distinct keyframes per episode range from {fewest} to {most} at keyframe_still_tolerance="
+                  f"{rule.still_tolerance:g} m/step")
         # with periodic keyframes (max_gap) the counts follow the episode lengths: their spread says nothing
         if make_consistent and rule.max_gap == 0 and self.counts_differ:
-            fewest, most = self.distinct_count_range
             chosen = still_tolerance_with_subgoals(self.still_tolerances_with_one_count, rule.still_tolerance)
             if chosen is not None:
-                logging.info(
-                    "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step; using "
-                    "%g, at which every episode gets %d (keyframe_make_consistent; docs/design.md, 'Keyframes')",
-                    fewest, most, rule.still_tolerance, chosen, self.still_tolerances_with_one_count[chosen],
-                )
+                logging.info("%s; using %g, at which every episode gets %d (keyframe_make_consistent; docs/design.md, "
+                             "'Keyframes')", spread, chosen, self.still_tolerances_with_one_count[chosen])
                 self._use_rule(dataclasses.replace(rule, still_tolerance=chosen))
             elif fallback_max_gap > 0:
-                logging.info(
-                    "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step, and no "
-                    "pause threshold gives every episode the same sub-goals: adding a keyframe wherever %d steps pass "
-                    "without one (keyframe_fallback_max_gap; docs/design.md, 'Keyframes')",
-                    fewest, most, rule.still_tolerance, fallback_max_gap,
-                )
+                logging.info("%s, and no pause threshold gives every episode the same sub-goals: adding a keyframe "
+                             "wherever %d steps pass without one (keyframe_fallback_max_gap; docs/design.md, "
+                             "'Keyframes')", spread, fallback_max_gap)
                 self._use_rule(dataclasses.replace(rule, max_gap=fallback_max_gap))
-        if self.rule.max_gap == 0 and self.counts_differ:
+        if self.rule.max_gap == 0 and self.counts_differ:  # still the given rule: a chosen one is consistent
             consistent = self.still_tolerances_with_one_count
             advice = (
                 "Every episode gets the same count at --policy.keyframe_still_tolerance="
@@ -217,10 +214,9 @@ class KeyframeTable:
                 else "No tried threshold gives every episode the same count"
             )
             logging.warning(
-                "distinct keyframes per episode range from %d to %d at keyframe_still_tolerance=%g m/step: the demos "
-                "are split into phases differently, so one phase can get different keypose labels from demo to demo. "
-                "%s, and --policy.keyframe_max_gap=N adds a keyframe wherever N steps pass without one "
-                "(docs/design.md, 'Keyframes')", *self.distinct_count_range, self.rule.still_tolerance, advice,
+                "%s: the demos are split into phases differently, so one phase can get different keypose labels from "
+                "demo to demo. %s, and --policy.keyframe_max_gap=N adds a keyframe wherever N steps pass without one "
+                "(docs/design.md, 'Keyframes')", spread, advice,
             )
         counts = torch.tensor(lengths)
         self.episode_start = torch.repeat_interleave(torch.tensor(starts), counts)
