@@ -2,7 +2,9 @@
 
 Prints, for the CPU preset (lerobot_hep/configs/hep_cpu.json) and the paper config (HEPConfig defaults):
   voxelization ms for 4k / 16k / 64k points, training ms per sample (batch 16: what lerobot-train does per step:
-  train(), forward, backward, gradient clipping, AdamW step),
+  train(), forward, backward, gradient clipping, AdamW step), its floating-point work (torch's FlopCounterMode) and
+  the GFLOP/s that makes beside a dense float32 matrix product's on the same device (how near the step is to
+  compute-bound),
   the high level alone (cloud -> keypose, batch 1) and inference ms per chunk with DDPM-100 and with the fast sampler
   (DDIM-10),
 and the same training / inference figures for LeRobot's ``diffusion`` policy (its default network, one 120x160
@@ -31,6 +33,7 @@ from pathlib import Path
 
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
+from torch.utils.flop_counter import FlopCounterMode
 
 from baseline import THIS_TREE, print_ratios, run_alternating, write_figures
 from lerobot_hep.policy.configuration_hep import HEPConfig
@@ -52,6 +55,13 @@ def timed(fn, repeats: int, device: str, warmup: bool = True) -> float:
             torch.cuda.synchronize()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
+
+
+def dense_matmul_gflop_s(device: str, repeats: int, n: int = 1024) -> float:
+    """Float32 GFLOP/s of one ``n x n`` matrix product on ``device``: the throughput a compute-bound step could reach
+    on these cores, the reference for ``train_gflop_s``."""
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
+    return 2 * n**3 / 1e9 / timed(lambda: a @ b, 4 * repeats, device)
 
 
 def random_cloud(batch: int, n: int, config: HEPConfig, device: str) -> torch.Tensor:
@@ -116,6 +126,11 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool, a
             optimizer.zero_grad()
 
         out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
+        with FlopCounterMode(display=False) as flops:  # after the timing: kernel choices are made and cached
+            step()
+        out["train_gflop_per_sample"] = flops.get_total_flops() / 1e9 / batch
+        out["train_gflop_s"] = out["train_gflop_per_sample"] / out["train_ms_per_sample"] * 1e3
+        out["matmul_gflop_s"] = dense_matmul_gflop_s(device, repeats)
         if amp:
             out["train_ms_per_sample_bf16"] = 1e3 * timed(lambda: step(amp=True), max(1, repeats // 2), device) / batch
     model.eval()
@@ -228,6 +243,9 @@ def main() -> None:
         print(f"\n[{name}]", flush=True)
         for key, value in results[name].items():
             print(f"  {key:28s} {value:12.2f}", flush=True)
+    hep = results["hep_cpu"]
+    print(f"\n[float32 training step: {100 * hep['train_gflop_s'] / hep['matmul_gflop_s']:.0f} % of a dense float32 "
+          "matrix product's throughput on this device (train_gflop_s / matmul_gflop_s)]")
     if "train_ms_per_sample_bf16" in results["hep_cpu"]:
         hep = results["hep_cpu"]
         print("\n[ratio: float32 / bfloat16 autocast, CPU preset (higher = autocast faster)]")
