@@ -255,6 +255,17 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             max_gap=self.keyframe_max_gap,
         )
 
+    @property
+    def keyframe_table_options(self) -> dict:
+        """How training builds its keyframe table (``KeyframeTable.from_dataset_root(root, **options)``): the rule,
+        the label resolution, and whether and how the rule may be made consistent across the demos."""
+        return {
+            "rule": self.keyframe_rule,
+            "label_resolution": self.keypose_resolution,
+            "make_consistent": self.keyframe_make_consistent,
+            "fallback_max_gap": self.keyframe_fallback_max_gap,
+        }
+
     # --- LeRobot contract --------------------------------------------------------------------------------------------
     # Training samples are single frames: the state history, action chunks and keyframe segments are gathered
     # from the episode table in HEPPolicy.forward (KeyframeTable), not fetched frame by frame by the dataset.

@@ -194,10 +194,7 @@ class HEPPolicy(PreTrainedPolicy):
                     "HEP builds its training targets from the training dataset: build the policy with "
                     "dataset_meta= (lerobot-train does) or call policy.use_keyframes_from(dataset_root)"
                 )
-            self._keyframes = KeyframeTable.from_dataset_root(
-                self._dataset_root, self.config.keyframe_rule, self.config.keypose_resolution,
-                self.config.keyframe_make_consistent, self.config.keyframe_fallback_max_gap,
-            )
+            self._keyframes = KeyframeTable.from_dataset_root(self._dataset_root, **self.config.keyframe_table_options)
             # the saved config names the rule the targets were built with (a chosen one stays chosen on reuse)
             self.config.keyframe_still_tolerance = self._keyframes.rule.still_tolerance
             self.config.keyframe_max_gap = self._keyframes.rule.max_gap

@@ -55,6 +55,17 @@ def _progress(iterable, total: int, desc: str, enabled: bool):
 
 
 # ------------------------------------------------------------------------------------------------ dataset episodes
+def training_keyframe_rule(root: str | Path, config=None):
+    """The ``KeyframeRule`` HEP's training uses on the dataset at ``root`` under ``config`` (default: ``HEPConfig``'s
+    defaults): where the demos disagree, the pause threshold or periodic keyframes training chooses
+    (``KeyframeTable``), so the keyframes shown are the ones the training targets are built from."""
+    from lerobot_hep.policy.configuration_hep import HEPConfig
+    from lerobot_hep.policy.keyframes import KeyframeTable
+
+    config = config if config is not None else HEPConfig(device="cpu")
+    return KeyframeTable.from_dataset_root(root, **config.keyframe_table_options).rule
+
+
 def log_dataset_episode(rec, root: str | Path, episode: int = 0, repo_id: str | None = None, policy=None,
                         preprocessor=None, postprocessor=None, progress: bool = True, blueprint: bool = True,
                         **heatmap_kwargs) -> dict:
@@ -78,8 +89,10 @@ def log_dataset_episode(rec, root: str | Path, episode: int = 0, repo_id: str | 
     # Low-dimensional columns straight from the table: no video decoding for the static overview.
     states = torch.stack([torch.as_tensor(s) for s in ds.hf_dataset["observation.state"]]).numpy()
     actions = torch.stack([torch.as_tensor(a) for a in ds.hf_dataset["action"]]).numpy()
-    keyframes, keyposes = rl.episode_keyframes(states, actions, getattr(policy.config, "keyframe_rule", None)
-                                               if policy is not None else None)
+    rule = training_keyframe_rule(root, policy.config if policy is not None else None)
+    keyframes, keyposes = rl.episode_keyframes(states, actions, rule)
+    rl.log_text(rec, f"keyframes: keyframe_still_tolerance={rule.still_tolerance:g} m/step, "
+                     f"keyframe_max_gap={rule.max_gap} (the rule HEP's training uses on this dataset)")
     rl.log_trajectory(rec, states, "world/trajectory/state", static=True)
     rl.log_trajectory(rec, actions, "world/trajectory/action", colour=(255, 200, 60), static=True)
     rl.log_keyframes(rec, keyframes, keyposes)

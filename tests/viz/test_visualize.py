@@ -43,6 +43,17 @@ def test_dataset_episode(dataset_root, tmp_path):
     np.testing.assert_allclose(np.array(path[0]), states[:, :3], atol=1e-7)
 
 
+def test_dataset_keyframes_follow_the_rule_training_chooses(dataset_root):
+    from lerobot_hep.policy.keyframes import KeyframeRule
+    from tests.policy.test_policy import make_config
+
+    # at 21 mm/step these demos disagree on their phases and training switches to 5 mm
+    # (test_policy.test_the_config_records_the_pause_threshold_training_chose): the view shows those keyframes
+    rule = visualize.training_keyframe_rule(dataset_root, make_config(keyframe_still_tolerance=0.021))
+    assert rule == KeyframeRule(still_tolerance=5e-3)
+    assert visualize.training_keyframe_rule(dataset_root) == KeyframeRule()  # the defaults agree on them
+
+
 def test_dataset_episode_with_policy(dataset_root, checkpoint, tmp_path):
     out = tmp_path / "ep0_policy.rrd"
     summary = visualize.run(["--dataset-root", str(dataset_root), "--episode", "0", "--policy", str(checkpoint),
