@@ -11,9 +11,10 @@ from Meta-World's scripted policies (``generate --suite metaworld``), HEP uses
 ``lerobot-eval --env.type=hep_metaworld`` judges by Meta-World's success flag with ``MW_EPISODE_LENGTH``-step
 episodes. Each suite gets its own table and plot.
 
-Generalization rows: ``--object-yaw-range 0,90`` and/or ``--spawn-region X0,Y0,X1,Y1`` restrict where the demos'
-objects are placed; evaluation always uses the task's full range. Such rows carry ``train_range`` (``"full"``
-otherwise) and get their own columns; the one-shot case is ``--demos 1``.
+Generalization rows: ``--object-yaw-range 0,45`` (a quarter turn already holds every distinct pose of the suite's
+cubes) and/or ``--spawn-region X0,Y0,X1,Y1`` restrict where the demos' objects are placed; evaluation always uses the
+task's full range. Such rows carry ``train_range`` (``"full"`` otherwise) and get their own columns; the one-shot
+case is ``--demos 1``.
 
 Each finished row is appended to ``<out>/grid.jsonl``; rows already there are skipped, so an interrupted grid is
 resumed by rerunning the same command (the interrupted row is redone from scratch). Demo datasets are cached under
