@@ -40,7 +40,18 @@ from pathlib import Path
 
 from lerobot_hep.commands import eval_command, resume_command, run_stage, train_command
 from lerobot_hep.envs.suites import suite_of
-from run_grid import EVAL_BATCH_SIZE, EVAL_SEED0, METHODS, REPO, demos_dataset, eval_args, git, load_rows, method_args
+from run_grid import (
+    EVAL_BATCH_SIZE,
+    EVAL_SEED0,
+    METHODS,
+    REPO,
+    code_rev,
+    demos_dataset,
+    eval_args,
+    git,
+    load_rows,
+    method_args,
+)
 
 KEY = ("task", "demos", "method", "seed", "rev", "train_steps", "step")
 
@@ -48,9 +59,9 @@ KEY = ("task", "demos", "method", "seed", "rev", "train_steps", "step")
 def checkout(out: Path, rev: str | None) -> tuple[Path, str]:
     """The source tree to run (this checkout, or a worktree of ``rev``) and the row's ``rev`` label: a short commit
     hash, with ``+dirty`` for a checkout whose package or presets differ from its commit."""
-    sha = git("rev-parse", "--short", rev or "HEAD")
     if rev is None:
-        return REPO, sha + ("+dirty" if git("status", "--porcelain", "lerobot_hep", "configs") else "")
+        return REPO, code_rev()
+    sha = git("rev-parse", "--short", rev)
     tree = out / "worktrees" / sha
     if not (tree / "lerobot_hep").is_dir():
         tree.parent.mkdir(parents=True, exist_ok=True)

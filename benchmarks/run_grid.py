@@ -16,7 +16,9 @@ cubes) and/or ``--spawn-region X0,Y0,X1,Y1`` restrict where the demos' objects a
 task's full range. Such rows carry ``train_range`` (``"full"`` otherwise) and get their own columns; the one-shot
 case is ``--demos 1``.
 
-Each finished row is appended to ``<out>/grid.jsonl``; rows already there are skipped, so an interrupted grid is
+Each finished row is appended to ``<out>/grid.jsonl`` with the commit of the code that ran it (``rev``, ``+dirty``
+for uncommitted changes to the package or presets; run a worktree's ``benchmarks/run_grid.py`` with ``PYTHONPATH``
+on that worktree to run another commit's code); rows already there are skipped, so an interrupted grid is
 resumed by rerunning the same command (the interrupted row is redone from scratch). Demo datasets are cached under
 ``<out>/data/<task>_<demos>`` (demo seeds from 0, the suite's video camera stored for the diffusion baseline);
 evaluation uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same
@@ -153,7 +155,7 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     return {"task": task, "method": method, "demos": demos, "success": success, "seed": seed, "episodes": n,
             "train_steps": steps, "wall_s": round(time.time() - start, 1), "train_wall_s": round(train_wall, 1),
             "eval_wall_s": round(time.time() - start - train_wall, 1), "ci_low": lo, "ci_high": hi,
-            "train_range": setting}
+            "train_range": setting, "rev": code_rev()}
 
 
 def load_rows(path: Path) -> list[dict]:
@@ -187,6 +189,13 @@ def git(*args: str, check: bool = True) -> str:
     """``git -C <this repository> *args``: its stripped output; with ``check=False`` "" where git fails."""
     done = subprocess.run(["git", "-C", str(REPO), *args], check=check, capture_output=True, text=True)
     return done.stdout.strip() if done.returncode == 0 else ""
+
+
+def code_rev() -> str:
+    """The short commit of the code this script runs (its checkout), with ``+dirty`` where that checkout's package or
+    presets differ from the commit: the ``rev`` of the rows it writes."""
+    return git("rev-parse", "--short", "HEAD") + (
+        "+dirty" if git("status", "--porcelain", "lerobot_hep", "configs") else "")
 
 
 @functools.cache
