@@ -246,8 +246,7 @@ def main() -> None:
     hep = results["hep_cpu"]
     print(f"\n[float32 training step: {100 * hep['train_gflop_s'] / hep['matmul_gflop_s']:.0f} % of a dense float32 "
           "matrix product's throughput on this device (train_gflop_s / matmul_gflop_s)]")
-    if "train_ms_per_sample_bf16" in results["hep_cpu"]:
-        hep = results["hep_cpu"]
+    if "train_ms_per_sample_bf16" in hep:
         print("\n[ratio: float32 / bfloat16 autocast, CPU preset (higher = autocast faster)]")
         print(f"  train_ms_per_sample          {hep['train_ms_per_sample'] / hep['train_ms_per_sample_bf16']:12.2f}")
     if args.json:
@@ -256,7 +255,6 @@ def main() -> None:
         return
     base = results["diffusion"]
     print("\n[ratios: diffusion / hep_cpu (higher = HEP faster)]")
-    hep = results["hep_cpu"]
     print(f"  train_ms_per_sample          {base['train_ms_per_sample'] / hep['train_ms_per_sample']:12.2f}")
     if "chunk_100steps_ms" in base:
         print(f"  chunk DDPM-100 vs 100 steps  {base['chunk_100steps_ms'] / hep['chunk_ddpm100_ms']:12.2f}")
