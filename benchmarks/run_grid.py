@@ -136,7 +136,7 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     row_dir = out / "runs" / (f"{task}_{demos}_{method}_s{seed}" + ("" if setting == "full" else f"_{setting}"))
     shutil.rmtree(row_dir, ignore_errors=True)  # leftovers of an interrupted attempt
     row_dir.mkdir(parents=True)
-    start = time.time()
+    start, rev = time.time(), code_rev()  # the code as the row starts (the checkout may move while it runs)
     suite = suite_of(task)
     base = method_args(method, preset_path(suite.preset))
     checkpoint = row_dir / "train" / "checkpoints" / "last" / "pretrained_model"
@@ -155,7 +155,7 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     return {"task": task, "method": method, "demos": demos, "success": success, "seed": seed, "episodes": n,
             "train_steps": steps, "wall_s": round(time.time() - start, 1), "train_wall_s": round(train_wall, 1),
             "eval_wall_s": round(time.time() - start - train_wall, 1), "ci_low": lo, "ci_high": hi,
-            "train_range": setting, "rev": code_rev()}
+            "train_range": setting, "rev": rev}
 
 
 def load_rows(path: Path) -> list[dict]:
