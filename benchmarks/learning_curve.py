@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import sys
 import time
@@ -45,28 +44,16 @@ from run_grid import (
     EVAL_SEED0,
     METHODS,
     REPO,
+    checkout,
     code_rev,
     demos_dataset,
     eval_args,
-    git,
     load_rows,
     method_args,
+    tree_env,
 )
 
 KEY = ("task", "demos", "method", "seed", "rev", "train_steps", "step")
-
-
-def checkout(out: Path, rev: str | None) -> tuple[Path, str]:
-    """The source tree to run (this checkout, or a worktree of ``rev``) and the row's ``rev`` label: a short commit
-    hash, with ``+dirty`` for a checkout whose package or presets differ from its commit."""
-    if rev is None:
-        return REPO, code_rev()
-    sha = git("rev-parse", "--short", rev)
-    tree = out / "worktrees" / sha
-    if not (tree / "lerobot_hep").is_dir():
-        tree.parent.mkdir(parents=True, exist_ok=True)
-        git("worktree", "add", "--force", "--detach", str(tree), sha)
-    return tree, sha
 
 
 def parse_variant(spec: str) -> tuple[str, tuple[str, ...]]:
@@ -166,9 +153,9 @@ def main(argv: list[str] | None = None) -> None:
         name, flags = parse_variant(spec)
         variants["/" + name] = flags
     tree, rev = checkout(out, args.rev)
+    rev = rev or code_rev()
     method = args.label or args.method
-    pythonpath = os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    env = {**os.environ, "PYTHONPATH": pythonpath}
+    env = tree_env(tree)
     data = demos_dataset(out, args.task, args.demos)
     run_dir = out / "runs" / f"curve_{args.task}_{args.demos}_{method}_s{args.seed}_{args.steps}steps_{rev}"
     run_dir.mkdir(parents=True, exist_ok=True)

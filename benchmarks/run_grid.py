@@ -17,8 +17,9 @@ task's full range. Such rows carry ``train_range`` (``"full"`` otherwise) and ge
 case is ``--demos 1``.
 
 Each finished row is appended to ``<out>/grid.jsonl`` with the commit of the code that ran it (``rev``, ``+dirty``
-for uncommitted changes to the package or presets; run a worktree's ``benchmarks/run_grid.py`` with ``PYTHONPATH``
-on that worktree to run another commit's code); rows already there are skipped, so an interrupted grid is
+for uncommitted changes to the package or presets; ``--rev REV`` trains and evaluates that commit's code, checked out
+under ``<out>/worktrees/`` and imported through ``PYTHONPATH``, with its own presets, so a grid begun on one commit
+can be finished on it while the checkout moves on); rows already there are skipped, so an interrupted grid is
 resumed by rerunning the same command (the interrupted row is redone from scratch). Demo datasets are cached under
 ``<out>/data/<task>_<demos>`` (demo seeds from 0, the suite's video camera stored for the diffusion baseline);
 evaluation uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same
@@ -39,6 +40,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
 import shutil
 import subprocess
 import time
@@ -46,7 +48,6 @@ from pathlib import Path
 
 from lerobot_hep.commands import eval_command, generate_command, run_stage, train_command
 from lerobot_hep.envs.suites import SUITES, suite_of
-from lerobot_hep.presets import preset_path
 
 REPO = Path(__file__).resolve().parents[1]
 # Meta-World's own limit is 500 steps (80 Hz); the scripted demos of the grid's tasks take 50-95 steps, so 150 steps
@@ -70,6 +71,10 @@ HEP_METHODS = {
     "hep_no_ft": ["--policy.use_frame_transfer=false"],
     "hep_no_equi": ["--policy.use_equivariance=false"],
     "hep_no_equi_no_ft": ["--policy.use_equivariance=false", "--policy.use_frame_transfer=false"],
+    # Without the preset's yaw augmentation, which shows every policy every yaw: with demos from a restricted yaw
+    # range (generalization rows) the pair tells what the equivariance itself contributes.
+    "hep_no_aug": ["--policy.augment_yaw_deg=0"],
+    "hep_no_equi_no_aug": ["--policy.use_equivariance=false", "--policy.augment_yaw_deg=0"],
 }
 # LeRobot's diffusion policy (observation.state + observation.images.front), smaller than its default for CPU:
 # UNet (64,128,256) instead of (512,1024,2048), ResNet18 from scratch with GroupNorm (no download) on the front
@@ -129,23 +134,44 @@ def demos_dataset(out: Path, task: str, demos: int, yaw_range: str | None = None
     return data
 
 
+def checkout(out: Path, rev: str | None) -> tuple[Path, str | None]:
+    """The source tree to run and its rows' ``rev``: this checkout and ``None`` (read with ``code_rev()`` as each row
+    starts, since the checkout may move), or a worktree of ``rev`` under ``<out>/worktrees/`` and its short hash."""
+    if rev is None:
+        return REPO, None
+    sha = git("rev-parse", "--short", rev)
+    tree = out / "worktrees" / sha
+    if not (tree / "lerobot_hep").is_dir():
+        tree.parent.mkdir(parents=True, exist_ok=True)
+        git("worktree", "add", "--force", "--detach", str(tree), sha)
+    return tree, sha
+
+
+def tree_env(tree: Path) -> dict[str, str]:
+    """This process's environment with ``tree`` first on ``PYTHONPATH``, so the stages import that tree's package."""
+    path = os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    return {**os.environ, "PYTHONPATH": path}
+
+
 def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int, episodes: int,
-            yaw_range: str | None = None, region: str | None = None) -> dict:
+            yaw_range: str | None = None, region: str | None = None, tree: Path = REPO,
+            rev: str | None = None) -> dict:
+    """Train and evaluate one grid row on the code of ``tree`` (``rev``: its commit; ``None`` for this checkout)."""
     data = demos_dataset(out, task, demos, yaw_range, region)
     setting = train_range(yaw_range, region)
     row_dir = out / "runs" / (f"{task}_{demos}_{method}_s{seed}" + ("" if setting == "full" else f"_{setting}"))
     shutil.rmtree(row_dir, ignore_errors=True)  # leftovers of an interrupted attempt
     row_dir.mkdir(parents=True)
-    start, rev = time.time(), code_rev()  # the code as the row starts (the checkout may move while it runs)
-    suite = suite_of(task)
-    base = method_args(method, preset_path(suite.preset))
+    start, rev = time.time(), rev or code_rev()  # the code as the row starts (the checkout may move while it runs)
+    suite, env = suite_of(task), tree_env(tree)
+    base = method_args(method, tree / "configs" / f"{suite.preset}.json")  # that tree's preset (configs/ links to it)
     checkpoint = row_dir / "train" / "checkpoints" / "last" / "pretrained_model"
     run_stage(train_command(base, data, f"local/{task}_{demos}", row_dir / "train", f"{method}_{task}_{demos}",
                             steps=steps, save_freq=steps, log_freq=max(1, min(50, steps // 10)), seed=seed),
-              row_dir / "train.log")
+              row_dir / "train.log", env=env)
     train_wall = time.time() - start
     run_stage(eval_command(checkpoint, suite.env_type, task, episodes, EVAL_BATCH_SIZE, EVAL_SEED0 + 1000 * seed,
-                           row_dir / "eval", eval_args(suite.name, method)), row_dir / "eval.log")
+                           row_dir / "eval", eval_args(suite.name, method)), row_dir / "eval.log", env=env)
     overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]
     from lerobot_hep.viz.plots import wilson_interval
 
@@ -427,6 +453,7 @@ def main(argv: list[str] | None = None) -> None:
                    help="demos' object yaw in degrees (generalization rows; evaluation uses the full range)")
     p.add_argument("--spawn-region", default=None, metavar="X0,Y0,X1,Y1",
                    help="demos' object region in metres (generalization rows; evaluation uses the full range)")
+    p.add_argument("--rev", default=None, help="train and evaluate the code of this git revision")
     p.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     p.add_argument("--report-only", action="store_true", help="only rewrite grid.md and the plots")
     args = p.parse_args(argv)
@@ -445,6 +472,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("--object-yaw-range / --spawn-region restrict the UR5e suite's tasks, not Meta-World's")
     if not args.report_only:
         setting = train_range(args.object_yaw_range, args.spawn_region)
+        tree, rev = checkout(out, args.rev)
         done = {row_key(r) for r in all_rows(out)}
         todo = [(t, int(d), m, int(s)) for t in tasks for d in args.demos.split(",")
                 for m in methods for s in args.seeds.split(",")]
@@ -455,7 +483,7 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"{tag}: already in {grid.name}, skipped", flush=True)
                 continue
             row = run_row(out, t, d, m, s, args.steps, args.eval_episodes, args.object_yaw_range,
-                          args.spawn_region)
+                          args.spawn_region, tree, rev)
             with grid.open("a") as f:  # appended only once the row is complete
                 f.write(json.dumps(row) + "\n")
             print(f"{tag}: success {row['success']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}] in "

@@ -78,8 +78,10 @@ def test_suite_of_tasks_and_refusals(tmp_path):
 
 
 def test_dp3_rows_crop_to_the_suite_box():
-    sim_preset = run_grid.preset_path(run_grid.SUITES["sim"].preset)
-    mw_preset = run_grid.preset_path(run_grid.SUITES["metaworld"].preset)
+    from lerobot_hep.presets import preset_path
+
+    sim_preset = preset_path(run_grid.SUITES["sim"].preset)
+    mw_preset = preset_path(run_grid.SUITES["metaworld"].preset)
     assert run_grid.method_args("dp3", sim_preset) == run_grid.DP3  # HEP's default box, which DP3Config shares
     mw = run_grid.method_args("dp3", mw_preset)
     assert "--policy.workspace_min=[-0.35,0.35,-0.02]" in mw and "--policy.workspace_max=[0.35,1.05,0.5]" in mw
@@ -161,3 +163,23 @@ def test_readme_results_are_the_committed_rows():
     block = text.split(run_grid.SUMMARY_BEGIN)[1].split(run_grid.SUMMARY_END)[0].strip("\n").splitlines()
     assert block == run_grid.summary(run_grid.all_rows(results)), \
         "README's grid summary is stale: run python benchmarks/run_grid.py --report-only"
+
+
+def test_hep_methods_set_fields_the_policy_has():
+    """Every HEP variant's flags parse into ``HEPConfig`` (a misspelt field would fail a 30-minute row at its start)."""
+    draccus = pytest.importorskip("draccus")
+    from lerobot_hep.policy.configuration_hep import HEPConfig
+
+    for method, flags in run_grid.HEP_METHODS.items():
+        args = [f.removeprefix("--policy.") for f in flags]
+        config = draccus.parse(config_class=HEPConfig, args=[f"--{a}" for a in args])
+        for a in args:
+            key, _, value = a.partition("=")
+            got = getattr(config, key)
+            assert (float(got) == float(value)) if isinstance(got, float) else str(got).lower() == value, (method, a)
+
+
+def test_rows_run_this_checkout_or_a_worktree_first_on_the_path(tmp_path):
+    assert run_grid.checkout(tmp_path, None) == (run_grid.REPO, None)  # rev read per row, as the row starts
+    path = run_grid.tree_env(tmp_path)["PYTHONPATH"].split(":")
+    assert path[0] == str(tmp_path)
