@@ -11,11 +11,12 @@ gradient clipping, the warm-up + cosine schedule, the keypose head's training (`
 the weights that plans (``use_ema``, EquiDiff's) and training-time scene augmentation (``augment_*``, off here, on in
 the CPU preset; ``benchmarks/learning_curve.py`` measured both). The
 defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the
-quickstart.
+quickstart, trained under bfloat16 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,6 +47,13 @@ SUPPORTED_NORMALIZATION = {
     "STATE": NormalizationMode.MEAN_STD,
     "ACTION": NormalizationMode.MEAN_STD,
 }
+
+
+def cpu_has_native_bfloat16() -> bool:
+    """Whether this CPU has bfloat16 arithmetic (AMX or AVX512-BF16, as torch detects them). Elsewhere oneDNN emulates
+    bfloat16 and autocast trains slower than float32."""
+    cpu = torch._C._cpu
+    return bool(cpu._is_amx_tile_supported() or cpu._is_avx512_bf16_supported())
 
 
 @OptimizerConfig.register_subclass("adamw_fused")
@@ -171,6 +179,12 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.use_amp and self.device == "cpu" and not cpu_has_native_bfloat16():
+            # The CPU presets turn bfloat16 on for its speed; LeRobot turns AMP off where a device has none, and this
+            # does the same where a CPU has no bfloat16 arithmetic, so a preset is never slower than float32.
+            logging.warning("use_amp: this CPU has no bfloat16 arithmetic (neither AMX nor AVX512-BF16), where "
+                            "autocast trains slower than float32; training in float32")
+            self.use_amp = False
         if self.control_mode not in CONTROL_MODES:
             raise ValueError(f"control_mode must be one of {CONTROL_MODES}, got {self.control_mode!r}")
         if self.action_layout not in POSE_LAYOUTS:

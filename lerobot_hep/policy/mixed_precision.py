@@ -9,8 +9,9 @@ inputs and filters, float32 parameters and gradients).
 
 Filters and activations are rounded to bfloat16's 8 significant bits, so a rotated input gives the rotated output
 to bfloat16 precision rather than float32's. On CPUs with AMX (Xeon 4th generation on) oneDNN
-runs bfloat16 3-D convolutions of training batches several times faster than float32; elsewhere bfloat16 can be
-slower: ``benchmarks/bench_policy.py --amp`` measures both on the machine at hand.
+runs bfloat16 3-D convolutions of training batches several times faster than float32, and with AVX512-BF16 (AMD Zen
+4 on) faster too; without either it emulates bfloat16 and is slower, which is why ``HEPConfig`` turns the CPU
+presets' ``use_amp`` off there. ``benchmarks/bench_policy.py --amp`` measures both on the machine at hand.
 
 Planning on a CPU stays float32 even under autocast (:func:`float32_on_cpu`): at batch 1 the float32 paths (oneDNN
 called directly, the frozen denoiser graph) are faster than bfloat16's, and planning keeps its tested equality with

@@ -107,6 +107,22 @@ def test_config_defaults_and_checks():
         config(group_order=0)
 
 
+def test_bfloat16_autocast_only_where_the_cpu_has_bfloat16_arithmetic(monkeypatch, caplog):
+    """``use_amp`` (on in the CPU presets) stays on where torch detects AMX or AVX512-BF16 and falls back to float32,
+    with a warning that says why, where it detects neither: emulated bfloat16 trains slower than float32."""
+    from lerobot_hep.policy import configuration_hep
+
+    cpu = torch._C._cpu
+    for amx, avx512_bf16, expected in ((True, False, True), (False, True, True), (False, False, False)):
+        monkeypatch.setattr(cpu, "_is_amx_tile_supported", lambda v=amx: v)
+        monkeypatch.setattr(cpu, "_is_avx512_bf16_supported", lambda v=avx512_bf16: v)
+        caplog.clear()
+        assert configuration_hep.cpu_has_native_bfloat16() is expected
+        assert config(use_amp=True).use_amp is expected
+        assert ("no bfloat16 arithmetic" in caplog.text) is not expected
+    assert config(use_amp=False).use_amp is False  # never turned on
+
+
 @pytest.mark.parametrize(
     "mapping",
     [
