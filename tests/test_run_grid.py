@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -181,5 +182,5 @@ def test_hep_methods_set_fields_the_policy_has():
 
 def test_rows_run_this_checkout_or_a_worktree_first_on_the_path(tmp_path):
     assert run_grid.checkout(tmp_path, None) == (run_grid.REPO, None)  # rev read per row, as the row starts
-    path = run_grid.tree_env(tmp_path)["PYTHONPATH"].split(":")
+    path = run_grid.tree_env(tmp_path)["PYTHONPATH"].split(os.pathsep)
     assert path[0] == str(tmp_path)
