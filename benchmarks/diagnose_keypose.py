@@ -4,7 +4,8 @@
         --out benchmarks/results/diagnose/reach_target.jsonl [--set unet_widths=[4,8,16] --set optimizer_lr=1e-3]
 
 Trains the CPU preset (``lerobot_hep/configs/hep_cpu.json`` with ``--set`` overrides, JSON values) the way
-``lerobot-train`` does (the preset's AdamW, warm-up + cosine schedule over ``--steps``, gradient clipping) and every
+``lerobot-train`` does (the preset's AdamW, warm-up + cosine schedule over ``--steps``, gradient clipping, bfloat16
+autocast where the preset's ``use_amp`` is on: ``--set use_amp=false`` trains float32) and every
 ``--every`` steps appends a row with:
 
 * ``lr``: the learning rate actually applied at that step (per parameter group);
@@ -183,6 +184,16 @@ def judge_checkpoint(args, overrides: dict) -> None:
     args.out.write_text(json.dumps(row) + "\n")
 
 
+def training_loss(policy: HEPPolicy, batch: dict, high_only: bool) -> tuple[torch.Tensor, dict]:
+    """The loss a training step backpropagates and its logged parts: the policy's, or the high level's alone."""
+    if not high_only:
+        return policy.forward(batch)
+    table = policy._keyframe_table()
+    keypose, state = table.keypose(batch["index"]), table.state_history(batch["index"], 1)[:, -1]
+    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, policy._normalize(state, OBS_STATE))
+    return loss, {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--root", type=Path, required=True, help="LeRobotDataset root (e.g. from lerobot_hep.envs.generate)")
@@ -223,18 +234,14 @@ def main(argv: list[str] | None = None) -> None:
     groups = module_groups(policy)
     loader = torch.utils.data.DataLoader(dataset, batch_size=args.batch_size, shuffle=True, drop_last=True,
                                          num_workers=1, generator=torch.Generator().manual_seed(args.seed))
+    # as lerobot-train with the preset's use_amp: autocast at torch's default dtype for the device (CPU: bfloat16)
+    autocast = torch.autocast(torch.device(config.device).type, enabled=config.use_amp)
     progress, step, start = tqdm(total=args.steps, desc="training"), 0, time.time()
     while step < args.steps:
         for batch in loader:
             batch = pre(batch)
-            if args.high_only:
-                table = policy._keyframe_table()
-                keypose, state = table.keypose(batch["index"]), table.state_history(batch["index"], 1)[:, -1]
-                loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose,
-                                                            policy._normalize(state, OBS_STATE))
-                parts = {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
-            else:
-                loss, parts = policy.forward(batch)
+            with autocast:
+                loss, parts = training_loss(policy, batch, args.high_only)
             optimizer.zero_grad()
             loss.backward()
             step += 1

@@ -25,7 +25,8 @@ alone logs the last three). ``train_wall_s`` is the training compute up to
 that step (the sum of lerobot-train's per-step update and data-loading times, so a resumed run adds no start-up
 time); the losses and the keypose error are lerobot-train's window averages at that step. Resumable: an interrupted
 training run continues from its last checkpoint, and evaluated checkpoints are skipped. Afterwards
-``<out>/curves.png`` shows success and keypose error against steps and against training time.
+``<out>/curves.png`` shows, one row per task, success against steps and training time and the keypose error
+against steps.
 """
 
 from __future__ import annotations

@@ -53,5 +53,11 @@ def test_curves_plot(tmp_path):
              "keypose_error_m": 0.1 / s * 250} for m, k in (("hep", 1.0), ("hep_lr", 2.0)) for s in (250, 500, 750)]
     png = plot_learning_curves(rows, tmp_path / "curves.png")
     assert png.stat().st_size > 10_000
+    # one row of panels per (task, demos): a second task adds a row, so the figure grows in height, not in width
+    from PIL import Image
+
+    two = plot_learning_curves(rows + [{**r, "task": "push_button"} for r in rows], tmp_path / "two.png")
+    (w1, h1), (w2, h2) = Image.open(png).size, Image.open(two).size
+    assert w2 == w1 and 1.8 < h2 / h1 < 2.2
     with pytest.raises(ValueError, match="no learning-curve rows"):
         plot_learning_curves([], tmp_path / "empty.png")

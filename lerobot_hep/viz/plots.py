@@ -319,7 +319,8 @@ def plot_success_by_method(rows: Sequence[dict], out_png: str | Path, title: str
 
 
 def plot_learning_curves(rows: Sequence[dict], out_png: str | Path, title: str | None = None) -> Path:
-    """Success (with Wilson intervals) and training keypose error against training steps and training time.
+    """Success (with Wilson intervals) against training steps and training time, and the training keypose error
+    against steps: one row of three panels per ``(task, demos)``, its legend beside the row.
 
     Args:
         rows: ``benchmarks/learning_curve.py`` rows (``task``, ``method``, ``rev``, ``step``, ``train_wall_s``,
@@ -327,32 +328,37 @@ def plot_learning_curves(rows: Sequence[dict], out_png: str | Path, title: str |
             ``(task, demos, method, seed, rev, train_steps)``.
     Returns the PNG path.
     """
-    curves: dict[tuple, list[dict]] = {}
+    curves: dict[tuple, dict[tuple, list[dict]]] = {}
     for r in rows:
-        key = (r["task"], r["demos"], r["method"], r["seed"], r.get("rev", ""), r.get("train_steps") or 0)
-        curves.setdefault(key, []).append(r)
+        panel = (r["task"], r["demos"])
+        key = (r["method"], r["seed"], r.get("rev", ""), r.get("train_steps") or 0)
+        curves.setdefault(panel, {}).setdefault(key, []).append(r)
     if not curves:
         raise ValueError("no learning-curve rows to plot")
-    fig, axes = _figure(2, 2)
-    for (task, demos, method, seed, rev, train_steps), pts in sorted(curves.items()):
-        pts = sorted(pts, key=lambda r: r["step"])
-        schedule = f" /{train_steps:,}" if train_steps else ""
-        label = f"{task} ({demos} demos) {method} s{seed} @{rev}{schedule}"
-        for col, x_key in enumerate(("step", "train_wall_s")):
-            xs = [r[x_key] / (60 if x_key == "train_wall_s" else 1) if r.get(x_key) is not None else float("nan")
-                  for r in pts]
-            line, = axes[0, col].plot(xs, [r["success"] for r in pts], marker="o", ms=3, label=label)
-            axes[0, col].fill_between(xs, [r["ci_low"] for r in pts], [r["ci_high"] for r in pts],
-                                      color=line.get_color(), alpha=0.15, lw=0)
-            errs = [100 * r["keypose_error_m"] if r.get("keypose_error_m") is not None else float("nan") for r in pts]
-            axes[1, col].plot(xs, errs, marker="o", ms=3, color=line.get_color())
-    for col, xlabel in enumerate(("training step", "training time (min, this machine)")):
-        axes[0, col].set_ylim(-0.02, 1.02)
-        axes[0, col].set_ylabel("success rate")
-        axes[1, col].set_ylabel("training keypose error (cm)")
-        axes[1, col].set_ylim(bottom=0)
-        for row in (0, 1):
+    fig, axes = _figure(len(curves), 3, size=(5.0, 3.2))
+    x_keys = (("step", 1, "training step"), ("train_wall_s", 60, "training time (min, this machine)"))
+    for row, ((task, demos), panel_curves) in enumerate(sorted(curves.items())):
+        for (method, seed, rev, train_steps), pts in sorted(panel_curves.items()):
+            pts = sorted(pts, key=lambda r: r["step"])
+            schedule = f" /{train_steps:,}" if train_steps else ""
+            label = f"{method} s{seed} @{rev}{schedule}"
+            for col, (x_key, scale, _) in enumerate(x_keys):
+                xs = [r[x_key] / scale if r.get(x_key) is not None else float("nan") for r in pts]
+                line, = axes[row, col].plot(xs, [r["success"] for r in pts], marker="o", ms=3)
+                axes[row, col].fill_between(xs, [r["ci_low"] for r in pts], [r["ci_high"] for r in pts],
+                                            color=line.get_color(), alpha=0.15, lw=0)
+            errs = [100 * r["keypose_error_m"] if r.get("keypose_error_m") is not None else float("nan")
+                    for r in pts]
+            axes[row, 2].plot([r["step"] for r in pts], errs, marker="o", ms=3, color=line.get_color(), label=label)
+        for col, (_, _, xlabel) in enumerate(x_keys):
+            axes[row, col].set_ylim(-0.02, 1.02)
+            axes[row, col].set_ylabel("success rate")
             axes[row, col].set_xlabel(xlabel)
-            axes[row, col].grid(True, alpha=0.3)
-    axes[0, 0].legend(fontsize="small")
+        axes[row, 2].set_ylim(bottom=0)
+        axes[row, 2].set_ylabel("training keypose error (cm)")
+        axes[row, 2].set_xlabel("training step")
+        axes[row, 0].set_title(f"{task} ({demos} demos)", fontsize=10, loc="left")
+        for ax in axes[row]:
+            ax.grid(True, alpha=0.3)
+        axes[row, 2].legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.02, 1.0))
     return _save(fig, out_png, title or "HEP learning curves")
