@@ -1,7 +1,7 @@
 """Same-sitting comparisons with another commit's code: the ``--baseline REV`` of the benchmark scripts.
 
 A benchmark script that takes ``--baseline REV`` re-runs itself in subprocesses, alternating between this tree and a
-git worktree of ``REV`` (``learning_curve.checkout``) for ``pairs`` rounds; each subprocess imports its own tree's
+git worktree of ``REV`` (``run_grid.checkout``) for ``pairs`` rounds; each subprocess imports its own tree's
 ``lerobot_hep`` (``PYTHONPATH``) and writes its figures as JSON. Alternating keeps a shared machine's slow drifts out
 of the ratios, so they hold where absolute speeds differ between machines.
 """
@@ -30,8 +30,7 @@ def run_alternating(script: str | Path, rev: str, pairs: int, args: Sequence[str
     another tree's package.
     """
     # imported here: the runs import this module too, under the baseline's lerobot_hep, which may predate these
-    from learning_curve import checkout
-    from run_grid import REPO
+    from run_grid import REPO, checkout
 
     baseline_tree, sha = checkout(REPO / "benchmarks" / "results", rev)
     trees = {THIS_TREE: REPO, f"baseline {sha}": baseline_tree}

@@ -15,11 +15,14 @@ camera + 10-D state, no pretrained backbone download), measured in the same proc
     .venv/bin/python benchmarks/bench_policy.py --device cuda --paper
     .venv/bin/python benchmarks/bench_policy.py --baseline fb01b45    # HEP's CPU preset against that commit's code
     .venv/bin/python benchmarks/bench_policy.py --amp           # also training under bfloat16 autocast (use_amp)
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_policy.py --baseline fb01b45 --clock cpu   # beside other runs
 
 ``--baseline REV`` checks ``REV`` out as a git worktree and times HEP's CPU preset on both trees in alternating
 subprocesses (``--pairs`` of them, each tree importing its own ``lerobot_hep``), then prints the medians and the
 ratios baseline / this tree (higher = this tree faster). Both trees run in the same sitting on the same cores, so the
-ratios hold even where the machine's absolute speed differs.
+ratios hold even where the machine's absolute speed differs. ``--clock cpu`` times this process's CPU time instead
+of the wall clock (one thread only): while other processes share the cores, the wall clock also counts the time the
+scheduler gave to them, the CPU time does not (what they take from the caches and the memory bus still shows).
 """
 
 from __future__ import annotations
@@ -40,20 +43,23 @@ from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.voxelize import voxelize
 from lerobot_hep.presets import preset_path
 
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+clock = CLOCKS["wall"]  # --clock: what timed() reads
+
 
 def timed(fn, repeats: int, device: str, warmup: bool = True) -> float:
-    """Median seconds of ``fn()`` over ``repeats`` runs (after one warm-up run)."""
+    """Median seconds of ``fn()`` over ``repeats`` runs (after one warm-up run), on :data:`clock`."""
     if warmup:
         fn()
     times = []
     for _ in range(repeats):
         if device == "cuda":
             torch.cuda.synchronize()
-        start = time.perf_counter()
+        start = clock()
         fn()
         if device == "cuda":
             torch.cuda.synchronize()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return statistics.median(times)
 
 
@@ -194,11 +200,13 @@ def bench_diffusion(device: str, batch: int, repeats: int, chunk_steps: tuple[in
     return out
 
 
-def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device: str, amp: bool) -> None:
+def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device: str, amp: bool,
+                          clock_name: str) -> None:
     """Time the CPU preset on this tree and on ``rev``'s, alternating, and print the medians and the ratios; with
     ``amp`` also this tree under bfloat16 autocast against the baseline in float32."""
     sha, runs = run_alternating(__file__, rev, pairs, ["--hep-cpu-only", "--device", device, "--batch", str(batch),
-                                                       "--repeats", str(repeats), *(["--amp"] if amp else [])],
+                                                       "--repeats", str(repeats), "--clock", clock_name,
+                                                       *(["--amp"] if amp else [])],
                                 summary=("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms"))
     keys = ("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms", "chunk_ddpm100_ms")
     ratios = print_ratios(f"HEP CPU preset, torch threads={torch.get_num_threads()}", sha, runs, keys)
@@ -223,12 +231,21 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=3, help="alternating baseline/this-tree runs for --baseline")
     parser.add_argument("--amp", action="store_true",
                         help="also time HEP's CPU preset training under bfloat16 autocast (--policy.use_amp=true)")
+    parser.add_argument("--clock", choices=CLOCKS, default="wall",
+                        help="wall time, or this process's CPU time (one thread on a CPU: figures that other "
+                             "processes on the machine do not inflate)")
     parser.add_argument("--hep-cpu-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.clock == "cpu" and (args.device != "cpu" or torch.get_num_threads() != 1):
+        parser.error(f"--clock cpu times one CPU thread (it adds up every thread's time); got device {args.device} "
+                     f"with {torch.get_num_threads()} torch threads: set OMP_NUM_THREADS=1")
+    global clock
+    clock = CLOCKS[args.clock]
     torch.manual_seed(0)
     print(f"device={args.device} torch threads={torch.get_num_threads()}")
     if args.baseline:
-        return compare_with_baseline(args.baseline, args.pairs, args.batch, args.repeats, args.device, args.amp)
+        return compare_with_baseline(args.baseline, args.pairs, args.batch, args.repeats, args.device, args.amp,
+                                     args.clock)
     steps = tuple(int(s) for s in args.diffusion_chunk_steps.split(","))
     runs = {
         "hep_cpu": lambda: bench_hep("cpu", args.device, args.batch, args.repeats, train=True, amp=args.amp),
