@@ -26,8 +26,9 @@ rule training uses (``still_tolerance_used`` and ``max_gap_used``: the configure
 ``keyframe_make_consistent`` picked).
 
 ``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
-one row with the keypose error and the position error of the executed actions (the first ``n_action_steps`` of each
-chunk, against the demonstrated ones), sampled from the predicted keypose and from the demonstrated one; ``--set``
+one row with the keypose error (mean, 90th percentile, share of frames off by more than one voxel side) and the
+position error of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones),
+sampled from the predicted keypose and from the demonstrated one; ``--set``
 then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``).
 """
 
@@ -123,7 +124,8 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
 
 @torch.no_grad()
 def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: int) -> dict:
-    """Keypose and executed-action position errors (metres) of ``policy`` on every frame of ``dataset``."""
+    """Keypose and executed-action position errors (metres) of ``policy`` on every frame of ``dataset``: means, and
+    for the keypose also the 90th percentile and the share of frames off by more than one voxel side."""
     c, table = policy.config, policy._keyframe_table()
     keypose_err, action_err = [], {"predicted": [], "demonstrated": []}
     for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
@@ -135,7 +137,11 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         for name, keypose in (("predicted", None), ("demonstrated", truth)):
             actions, _ = policy.model.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
-    row = {"frames": len(table.next_keyframe), "keypose_error_m": float(torch.cat(keypose_err).mean())}
+    keypose_err = torch.cat(keypose_err)
+    voxel = max((hi - lo) / c.grid_size for lo, hi in zip(c.workspace_min, c.workspace_max, strict=True))
+    row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),
+           "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
+           "keypose_frames_over_one_voxel": float((keypose_err > voxel).float().mean())}
     for name, errs in action_err.items():
         e = torch.cat(errs)
         row[f"action_error_m/{name}_keypose"] = float(e.mean())

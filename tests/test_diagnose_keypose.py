@@ -67,5 +67,7 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path):
                    "--set", 'noise_scheduler_type="DDIM"', "--out", str(out)])
     row = json.loads(out.read_text())
     assert row["frames"] == 60 and row["settings"] == {"noise_scheduler_type": "DDIM"}
-    for key in ("keypose_error_m", "action_error_m/predicted_keypose", "last_action_error_m/demonstrated_keypose"):
+    for key in ("keypose_error_m", "keypose_error_m_p90", "action_error_m/predicted_keypose",
+                "last_action_error_m/demonstrated_keypose"):
         assert 0 < row[key] < 1, key  # metres, finite: an untrained policy is off, but inside the workspace scale
+    assert 0 <= row["keypose_frames_over_one_voxel"] <= 1
