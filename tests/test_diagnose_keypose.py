@@ -70,4 +70,7 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path):
     for key in ("keypose_error_m", "keypose_error_m_p90", "action_error_m/predicted_keypose",
                 "last_action_error_m/demonstrated_keypose"):
         assert 0 < row[key] < 1, key  # metres, finite: an untrained policy is off, but inside the workspace scale
-    assert 0 <= row["keypose_frames_over_one_voxel"] <= 1
+    # untrained (the keypose head starts at zero logits): most frames are more than a voxel off, the 90th percentile too
+    c = policy.config
+    voxel = max((hi - lo) / c.grid_size for lo, hi in zip(c.workspace_min, c.workspace_max, strict=True))
+    assert 0.5 < row["keypose_frames_over_one_voxel"] <= 1 and row["keypose_error_m_p90"] > voxel
