@@ -138,10 +138,9 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
             actions, _ = policy.model.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
     keypose_err = torch.cat(keypose_err)
-    voxel = max((hi - lo) / c.grid_size for lo, hi in zip(c.workspace_min, c.workspace_max, strict=True))
     row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),
            "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
-           "keypose_frames_over_one_voxel": float((keypose_err > voxel).float().mean())}
+           "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean())}
     for name, errs in action_err.items():
         e = torch.cat(errs)
         row[f"action_error_m/{name}_keypose"] = float(e.mean())

@@ -71,6 +71,5 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path):
                 "last_action_error_m/demonstrated_keypose"):
         assert 0 < row[key] < 1, key  # metres, finite: an untrained policy is off, but inside the workspace scale
     # untrained (the keypose head starts at zero logits): most frames are more than a voxel off, the 90th percentile too
-    c = policy.config
-    voxel = max((hi - lo) / c.grid_size for lo, hi in zip(c.workspace_min, c.workspace_max, strict=True))
-    assert 0.5 < row["keypose_frames_over_one_voxel"] <= 1 and row["keypose_error_m_p90"] > voxel
+    assert 0.5 < row["keypose_frames_over_one_voxel"] <= 1
+    assert row["keypose_error_m_p90"] > policy.config.keypose_resolution  # the largest voxel edge
