@@ -52,8 +52,7 @@ SUPPORTED_NORMALIZATION = {
 def cpu_has_native_bfloat16() -> bool:
     """Whether this CPU has bfloat16 arithmetic (AMX or AVX512-BF16, as torch detects them). Elsewhere oneDNN emulates
     bfloat16 and autocast trains slower than float32."""
-    cpu = torch._C._cpu
-    return bool(cpu._is_amx_tile_supported() or cpu._is_avx512_bf16_supported())
+    return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
 
 
 @OptimizerConfig.register_subclass("adamw_fused")
