@@ -25,7 +25,8 @@ def fastest(key: tuple, make_candidates: Callable[[], Sequence[Callable[[], Tens
     Each candidate computes an output from inputs it holds (random tensors of the call's shapes:
     :func:`random_like`); a candidate's time is the best of 3 forward and backward passes
     (``out.float().sum().backward()``). Timed the first time ``key`` is seen under the current CPU autocast state,
-    then cached for the process; ``make_candidates`` is only called then.
+    then cached for the process; ``make_candidates`` is only called then. The timing inputs are drawn on a fork of
+    the CPU generator, so a seeded run draws the same random numbers whether or not a shape was timed.
     """
     key = (*key, torch.is_autocast_enabled("cpu"))
     if key not in _CHOICES:
@@ -38,7 +39,7 @@ def fastest(key: tuple, make_candidates: Callable[[], Sequence[Callable[[], Tens
                 times.append(time.perf_counter() - start)
             return min(times)
 
-        with torch.enable_grad():
+        with torch.enable_grad(), torch.random.fork_rng(devices=[]):
             times = [best_of_3(candidate) for candidate in make_candidates()]
         _CHOICES[key] = times.index(min(times))
     return _CHOICES[key]

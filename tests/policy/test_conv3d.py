@@ -49,6 +49,20 @@ def test_the_backward_choice_is_timed_once_per_shape(monkeypatch):
     assert set(kernel_timing._CHOICES.values()) <= set(range(len(TRAINING_KERNELS)))
 
 
+def test_timing_a_shape_leaves_the_random_stream_alone(monkeypatch):
+    """The candidates' random inputs come from a fork of the generator: a seeded run's draws do not depend on
+    whether its first step timed a shape."""
+    x = torch.randn(2, 4, 6, 6, 6, requires_grad=True)
+    weight, bias = torch.randn(3, 4, 3, 3, 3, requires_grad=True), torch.randn(3, requires_grad=True)
+    monkeypatch.setattr(kernel_timing, "_CHOICES", {})
+    torch.manual_seed(5)
+    training_kernel(x, weight, bias, (1, 1, 1))
+    assert len(kernel_timing._CHOICES) == 1  # it did time
+    after_timing = torch.rand(4)
+    torch.manual_seed(5)
+    assert torch.equal(after_timing, torch.rand(4))
+
+
 @pytest.mark.parametrize("batch", [1, 2])
 def test_conv3d_without_grad_matches_plain_conv(batch):
     """Inference (oneDNN at any batch size, where PyTorch would take its native kernel for one sample)."""
