@@ -133,6 +133,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     kernel_size: int = 5  # 1-D U-Net convolution kernel
     n_groups: int = 8  # GroupNorm groups in the 1-D U-Net
     translation_scale: float = 0.1  # metres that map to 1.0 in the keypose frame (keeps diffusion targets O(1))
+    low_level_keypose_noise: float = 0.0  # std (m, per axis) of noise on the keypose the low level trains on (0: exact)
 
     # --- Ablations (paper section 5.4) ------------------------------------------------------------------------------
     use_equivariance: bool = True  # False: same networks on the trivial group C1, widths multiplied by group_order
@@ -217,6 +218,9 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             )
         if self.keypose_logit_scale <= 0:
             raise ValueError(f"keypose_logit_scale must be > 0, got {self.keypose_logit_scale}")
+        if self.low_level_keypose_noise < 0:
+            raise ValueError(f"low_level_keypose_noise must be >= 0 (0: the exact keypose), "
+                             f"got {self.low_level_keypose_noise}")
         if self.keypose_target_sigma < 0:
             raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
         if not 0 <= self.augment_yaw_deg <= 180:

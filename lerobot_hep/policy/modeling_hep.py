@@ -485,6 +485,11 @@ class HEPModel(nn.Module):
     ) -> tuple[Tensor, Tensor, float]:
         """Training losses with the demonstrated keypose as the frame (teacher forcing, paper section 4.4).
 
+        With ``low_level_keypose_noise > 0`` the low level's frame sits on the keypose plus isotropic Gaussian noise
+        (the actions stay the demonstrated ones): it learns to reach them from a t_high that is off by about that
+        much, as the high level's argmax is at planning time. The noise's law is rotation invariant, so the
+        training distribution keeps the T(3) x SO(2) symmetry.
+
         Args:
             cloud: ``(B, N, 6)``; states: ``(B, n_state_history, D)``; actions: ``(B, horizon, D)`` absolute targets;
             keypose: ``(B, 3)`` demonstrated keypose translation.
@@ -492,6 +497,8 @@ class HEPModel(nn.Module):
             ``(L_high, L_low, mean keypose error in metres of the argmax)``.
         """
         loss_high, errors = self.high_level_loss(cloud, keypose, states[:, -1])
+        if self.config.low_level_keypose_noise > 0:
+            keypose = keypose + self.config.low_level_keypose_noise * torch.randn_like(keypose)
         return loss_high, self.low_level_loss(cloud, states, actions, keypose), float(errors.mean())
 
     def generate(

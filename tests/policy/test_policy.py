@@ -376,3 +376,28 @@ def test_version_0_1_checkpoints_are_refused_with_their_version():
     state["model.high_unet.down.0.1.regular_running_var"] = torch.ones(4)
     with pytest.raises(ValueError, match=r"written by lerobot-hep 0\.1 .*retrain it"):
         policy.load_state_dict(state)
+
+
+def test_low_level_keypose_noise_moves_the_low_levels_training_frame_only():
+    noise_std = 0.02
+    model = HEPPolicy(make_config(low_level_keypose_noise=noise_std)).model
+    cloud, states = (t.float() for t in block_scenes())
+    actions = states[:, -1:].expand(-1, model.config.horizon, -1).contiguous()
+    keypose = cloud[:, 0, :3].clone()
+
+    def losses(frame_keypose):
+        """The high level on the demonstrated keypose, then the low level on ``frame_keypose(keypose)``, drawing the
+        random numbers in compute_loss's order (the voxelizer's subsets, the frame noise, the diffusion noise)."""
+        torch.manual_seed(3)
+        high, _ = model.high_level_loss(cloud, keypose, states[:, -1])
+        return high, model.low_level_loss(cloud, states, actions, frame_keypose(keypose))
+
+    torch.manual_seed(3)
+    high, low, _ = model.compute_loss(cloud, states, actions, keypose)
+    jittered_high, jittered_low = losses(lambda k: k + noise_std * torch.randn_like(k))
+    exact_high, exact_low = losses(lambda k: (torch.randn_like(k), k)[1])  # same draws, frame on the keypose itself
+    assert torch.equal(high, jittered_high) and torch.equal(high, exact_high)
+    assert torch.allclose(low, jittered_low, rtol=1e-6), (low, jittered_low)
+    assert not torch.allclose(low, exact_low, rtol=1e-3), "the noise did not move the low level's frame"
+    with pytest.raises(ValueError, match="low_level_keypose_noise"):
+        make_config(low_level_keypose_noise=-0.01)
