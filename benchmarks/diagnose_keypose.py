@@ -26,9 +26,10 @@ rule training uses (``still_tolerance_used`` and ``max_gap_used``: the configure
 ``keyframe_make_consistent`` picked).
 
 ``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
-one row with the keypose error (mean, 90th percentile, share of frames off by more than one voxel side) and the
-position error of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones),
-sampled from the predicted keypose and from the demonstrated one; ``--set``
+one row with the keypose error (mean, 90th percentile, share of frames off by more than one voxel side, and the
+shares of those that land on an earlier or a later keyframe of their episode instead) and the position error
+of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones), sampled from
+the predicted keypose and from the demonstrated one; ``--set``
 then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``).
 """
 
@@ -122,25 +123,48 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
     }
 
 
+def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, resolution: float) -> dict:
+    """Where the far-off keyposes go: of all ``index`` frames, the shares whose ``predicted`` ``(F, 3)`` keypose is
+    more than ``resolution`` from the label but within it of an earlier keyframe target of the episode (one already
+    reached) or of a later one (skipping ahead); the rest of the far-off frames point elsewhere."""
+    earlier = later = 0
+    for i, p in zip(index.tolist(), predicted, strict=True):
+        label = table.next_keyframe[i]
+        if (table.actions[label, :3] - p).norm() <= resolution:
+            continue
+        start, end = int(table.episode_start[i]), int(table.episode_end[i])
+        targets = torch.unique(table.next_keyframe[start : end + 1])
+        near = targets[(table.actions[targets, :3] - p).norm(dim=-1) <= resolution]
+        if len(near):  # the nearest such target decides
+            nearest = near[(table.actions[near, :3] - p).norm(dim=-1).argmin()]
+            earlier, later = earlier + int(nearest < label), later + int(nearest > label)
+    return {"keypose_far_frames_at_an_earlier_keyframe": earlier / len(index),
+            "keypose_far_frames_at_a_later_keyframe": later / len(index)}
+
+
 @torch.no_grad()
 def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: int) -> dict:
     """Keypose and executed-action position errors (metres) of ``policy`` on every frame of ``dataset``: means, and
-    for the keypose also the 90th percentile and the share of frames off by more than one voxel side."""
+    for the keypose also the 90th percentile, the share of frames off by more than one voxel side and where those
+    go (:func:`keyframe_confusions`)."""
     c, table = policy.config, policy._keyframe_table()
-    keypose_err, action_err = [], {"predicted": [], "demonstrated": []}
+    keypose_err, action_err, indices, predicted = [], {"predicted": [], "demonstrated": []}, [], []
     for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
         index, obs = batch["index"], pre({k: batch[k] for k in (OBS_POINT_CLOUD, OBS_STATE)})
         states = policy._normalize(table.state_history(index, c.n_state_history), OBS_STATE)
         target = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps, :3]
         truth = table.keypose(index)
-        keypose_err.append((policy.predict_keypose(obs) - truth).norm(dim=-1))
+        indices.append(index)
+        predicted.append(policy.predict_keypose(obs))
+        keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", None), ("demonstrated", truth)):
             actions, _ = policy.model.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
     keypose_err = torch.cat(keypose_err)
     row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),
            "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
-           "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean())}
+           "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean()),
+           **keyframe_confusions(table, torch.cat(indices), torch.cat(predicted), c.keypose_resolution)}
     for name, errs in action_err.items():
         e = torch.cat(errs)
         row[f"action_error_m/{name}_keypose"] = float(e.mean())

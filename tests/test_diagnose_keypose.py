@@ -73,3 +73,29 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path):
     # untrained (the keypose head starts at zero logits): most frames are more than a voxel off, the 90th percentile too
     assert 0.5 < row["keypose_frames_over_one_voxel"] <= 1
     assert row["keypose_error_m_p90"] > policy.config.keypose_resolution  # the largest voxel edge
+    far = row["keypose_frames_over_one_voxel"]
+    assert row["keypose_far_frames_at_an_earlier_keyframe"] + row["keypose_far_frames_at_a_later_keyframe"] <= far
+
+
+def test_keyframe_confusions_tell_earlier_and_later_keyframes_from_elsewhere(dataset):
+    import torch
+
+    policy, _, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128})
+    table, resolution = policy._keyframe_table(), policy.config.keypose_resolution
+    frames = torch.arange(len(table.next_keyframe))
+    label = table.next_keyframe
+    first = label[table.episode_start]  # each frame's episode's first keyframe target
+    last = label[table.episode_end]
+    position = lambda frame: table.actions[frame, :3]  # noqa: E731
+    # frames whose label is more than a voxel from the episode's first / last target
+    after_first = (position(label) - position(first)).norm(dim=-1) > resolution
+    before_last = (position(label) - position(last)).norm(dim=-1) > resolution
+    assert after_first.any() and before_last.any()
+    confusions = lambda predicted: diagnose.keyframe_confusions(table, frames, predicted, resolution)  # noqa: E731
+    n = len(frames)
+    assert confusions(position(label)) == {"keypose_far_frames_at_an_earlier_keyframe": 0.0,
+                                           "keypose_far_frames_at_a_later_keyframe": 0.0}
+    assert confusions(position(first))["keypose_far_frames_at_an_earlier_keyframe"] == int(after_first.sum()) / n
+    assert confusions(position(last))["keypose_far_frames_at_a_later_keyframe"] == int(before_last.sum()) / n
+    elsewhere = confusions(position(label) + torch.tensor([0.0, 0.0, 5.0]))  # 5 m up: no keyframe of any episode
+    assert sum(elsewhere.values()) == 0.0
