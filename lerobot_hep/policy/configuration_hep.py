@@ -8,8 +8,9 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, the keypose head's training (``keypose_logit_scale``,
 ``keypose_target_sigma``, ``keypose_gripper_input``; ``benchmarks/diagnose_keypose.py`` measures them), the EMA of
-the weights that plans (``use_ema``, EquiDiff's) and training-time scene augmentation (``augment_*``, off here, on in
-the CPU preset; ``benchmarks/learning_curve.py`` measured both). The
+the weights that plans (``use_ema``, EquiDiff's), training-time scene augmentation (``augment_*``, off here, on in
+the CPU preset; ``benchmarks/learning_curve.py`` measured both) and noise on the keypose the low level trains around
+(``low_level_keypose_noise``, off: ``benchmarks/results/diagnose/README.md`` has the row that tried it). The
 defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the
 quickstart, trained under bfloat16 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic.
 """
