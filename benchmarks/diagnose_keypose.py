@@ -126,20 +126,25 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
 def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, resolution: float) -> dict:
     """Where the far-off keyposes go: of all ``index`` frames, the shares whose ``predicted`` ``(F, 3)`` keypose is
     more than ``resolution`` from the label but within it of an earlier keyframe target of the episode (one already
-    reached) or of a later one (skipping ahead); the rest of the far-off frames point elsewhere."""
+    reached) or of a later one (skipping ahead); the rest of the far-off frames point elsewhere.
+    ``keypose_far_frames_by_label``: the far-off frames counted by the label's place among its episode's targets
+    (``"2"``: the third), each as ``[at an earlier target, at a later one, elsewhere]``."""
     earlier = later = 0
+    by_label: dict[str, list[int]] = {}
     for i, p in zip(index.tolist(), predicted, strict=True):
         label = table.next_keyframe[i]
         if (table.actions[label, :3] - p).norm() <= resolution:
             continue
         start, end = int(table.episode_start[i]), int(table.episode_end[i])
         targets = torch.unique(table.next_keyframe[start : end + 1])
-        near = targets[(table.actions[targets, :3] - p).norm(dim=-1) <= resolution]
-        if len(near):  # the nearest such target decides
-            nearest = near[(table.actions[near, :3] - p).norm(dim=-1).argmin()]
-            earlier, later = earlier + int(nearest < label), later + int(nearest > label)
+        distance = (table.actions[targets, :3] - p).norm(dim=-1)
+        nearest = targets[distance.argmin()]  # the nearest target decides, if it is within a voxel
+        kind = 2 if distance.min() > resolution else int(nearest > label)
+        earlier, later = earlier + (kind == 0), later + (kind == 1)
+        by_label.setdefault(str(int((targets < label).sum())), [0, 0, 0])[kind] += 1
     return {"keypose_far_frames_at_an_earlier_keyframe": earlier / len(index),
-            "keypose_far_frames_at_a_later_keyframe": later / len(index)}
+            "keypose_far_frames_at_a_later_keyframe": later / len(index),
+            "keypose_far_frames_by_label": dict(sorted(by_label.items(), key=lambda item: int(item[0])))}
 
 
 @torch.no_grad()

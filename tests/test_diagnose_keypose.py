@@ -94,8 +94,17 @@ def test_keyframe_confusions_tell_earlier_and_later_keyframes_from_elsewhere(dat
     confusions = lambda predicted: diagnose.keyframe_confusions(table, frames, predicted, resolution)  # noqa: E731
     n = len(frames)
     assert confusions(position(label)) == {"keypose_far_frames_at_an_earlier_keyframe": 0.0,
-                                           "keypose_far_frames_at_a_later_keyframe": 0.0}
-    assert confusions(position(first))["keypose_far_frames_at_an_earlier_keyframe"] == int(after_first.sum()) / n
-    assert confusions(position(last))["keypose_far_frames_at_a_later_keyframe"] == int(before_last.sum()) / n
+                                           "keypose_far_frames_at_a_later_keyframe": 0.0,
+                                           "keypose_far_frames_by_label": {}}
+    at_first = confusions(position(first))
+    assert at_first["keypose_far_frames_at_an_earlier_keyframe"] == int(after_first.sum()) / n
+    assert at_first["keypose_far_frames_at_a_later_keyframe"] == 0.0
+    assert "0" not in at_first["keypose_far_frames_by_label"]  # the first target's own frames are not off
+    assert sum(c[0] for c in at_first["keypose_far_frames_by_label"].values()) == int(after_first.sum())
+    at_last = confusions(position(last))
+    assert at_last["keypose_far_frames_at_a_later_keyframe"] == int(before_last.sum()) / n
+    assert all(c[1] > 0 and c[0] == c[2] == 0 for c in at_last["keypose_far_frames_by_label"].values())
     elsewhere = confusions(position(label) + torch.tensor([0.0, 0.0, 5.0]))  # 5 m up: no keyframe of any episode
-    assert sum(elsewhere.values()) == 0.0
+    assert elsewhere["keypose_far_frames_at_an_earlier_keyframe"] == 0.0
+    assert elsewhere["keypose_far_frames_at_a_later_keyframe"] == 0.0
+    assert sum(c[2] for c in elsewhere["keypose_far_frames_by_label"].values()) == n  # every frame, elsewhere
