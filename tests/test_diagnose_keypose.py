@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
 from lerobot_hep.presets import preset_path
 from tests.policy.synthetic_data import make_dataset
@@ -78,8 +79,6 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path):
 
 
 def test_keyframe_confusions_tell_earlier_and_later_keyframes_from_elsewhere(dataset):
-    import torch
-
     policy, _, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128})
     table, resolution = policy._keyframe_table(), policy.config.keypose_resolution
     frames = torch.arange(len(table.next_keyframe))
