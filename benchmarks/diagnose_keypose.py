@@ -131,12 +131,15 @@ def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, res
     (``"2"``: the third), each as ``[at an earlier target, at a later one, elsewhere]``."""
     earlier = later = 0
     by_label: dict[str, list[int]] = {}
+    targets_of: dict[int, torch.Tensor] = {}  # episode start -> its keyframe targets (frame indices), found once
     for i, p in zip(index.tolist(), predicted, strict=True):
         label = table.next_keyframe[i]
         if (table.actions[label, :3] - p).norm() <= resolution:
             continue
         start, end = int(table.episode_start[i]), int(table.episode_end[i])
-        targets = torch.unique(table.next_keyframe[start : end + 1])
+        if start not in targets_of:
+            targets_of[start] = torch.unique(table.next_keyframe[start : end + 1])
+        targets = targets_of[start]
         distance = (table.actions[targets, :3] - p).norm(dim=-1)
         nearest = targets[distance.argmin()]  # the nearest target decides, if it is within a voxel
         kind = 2 if distance.min() > resolution else int(nearest > label)

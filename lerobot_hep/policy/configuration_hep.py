@@ -219,11 +219,11 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             )
         if self.keypose_logit_scale <= 0:
             raise ValueError(f"keypose_logit_scale must be > 0, got {self.keypose_logit_scale}")
+        if self.keypose_target_sigma < 0:
+            raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
         if self.low_level_keypose_noise < 0:
             raise ValueError(f"low_level_keypose_noise must be >= 0 (0: the exact keypose), "
                              f"got {self.low_level_keypose_noise}")
-        if self.keypose_target_sigma < 0:
-            raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
         if not 0 <= self.augment_yaw_deg <= 180:
             raise ValueError(f"augment_yaw_deg must be in [0, 180] (180: the full circle), got {self.augment_yaw_deg}")
         if self.augment_shift_voxels < 0:
