@@ -143,7 +143,7 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool, a
     cloud = random_cloud(1, config.num_points, config, device)
     states = torch.zeros(1, config.n_state_history, 10, device=device)
     with torch.no_grad():  # the high level alone: voxels -> U-Net -> keypose, once per chunk
-        out["keypose_ms"] = 1e3 * timed(lambda: model.keypose(model.keypose_logits(cloud, states[:, -1])), repeats,
+        out["keypose_ms"] = 1e3 * timed(lambda: model.keypose(model.keypose_logits(cloud, states)), repeats,
                                         device)
     for name, sched, steps in (("ddpm100", "DDPM", 100), ("ddim10", "DDIM", 10)):
         fast = hep_config(preset, device, noise_scheduler_type=sched, num_inference_steps=steps)

@@ -226,8 +226,8 @@ def training_loss(policy: HEPPolicy, batch: dict, high_only: bool) -> tuple[torc
     if not high_only:
         return policy.forward(batch)
     table = policy._keyframe_table()
-    keypose, state = table.keypose(batch["index"]), table.state_history(batch["index"], 1)[:, -1]
-    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, policy._normalize(state, OBS_STATE))
+    keypose, states = table.keypose(batch["index"]), table.state_history(batch["index"], policy.config.n_state_history)
+    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, policy._normalize(states, OBS_STATE))
     return loss, {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
 
 

@@ -7,12 +7,13 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, the keypose head's training (``keypose_logit_scale``,
-``keypose_target_sigma``, ``keypose_gripper_input``; ``benchmarks/diagnose_keypose.py`` measures them), the EMA of
-the weights that plans (``use_ema``, EquiDiff's), training-time scene augmentation (``augment_*``, off here, on in
-the CPU preset; ``benchmarks/learning_curve.py`` measured both) and noise on the keypose the low level trains around
-(``low_level_keypose_noise``, off: ``benchmarks/results/diagnose/README.md`` has the row that tried it). The
-defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the
-quickstart, trained under bfloat16 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic.
+``keypose_target_sigma``, ``keypose_gripper_input``, ``keypose_motion_input``; ``benchmarks/diagnose_keypose.py``
+measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's), training-time scene augmentation
+(``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py`` measured both) and noise on the
+keypose the low level trains around (``low_level_keypose_noise``, off: ``benchmarks/results/diagnose/README.md`` has
+the row that tried it). The defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for
+CPUs, tests and the quickstart, trained under bfloat16 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16
+arithmetic.
 """
 
 from __future__ import annotations
@@ -123,6 +124,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_logit_scale: float = 10.0  # fixed gain on the head's logits: AdamW moves them 10x faster (1: plain head)
     keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
     keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
+    keypose_motion_input: bool = False  # the state history's per-step motion as invariant per-point inputs of it too
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
@@ -221,6 +223,9 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"keypose_logit_scale must be > 0, got {self.keypose_logit_scale}")
         if self.keypose_target_sigma < 0:
             raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
+        if self.keypose_motion_input and self.n_state_history < 2:
+            raise ValueError("keypose_motion_input needs a state history to move in: n_state_history >= 2, "
+                             f"got {self.n_state_history}")
         if self.low_level_keypose_noise < 0:
             raise ValueError(f"low_level_keypose_noise must be >= 0 (0: the exact keypose), "
                              f"got {self.low_level_keypose_noise}")
@@ -262,6 +267,11 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     def keypose_resolution(self) -> float:
         """The largest edge (metres) of a high-level voxel: the resolution at which keypose labels are told apart."""
         return max((hi - lo) / self.grid_size for lo, hi in zip(self.workspace_min, self.workspace_max, strict=True))
+
+    @property
+    def high_level_reads_state(self) -> bool:
+        """Whether the high level takes the state history as well as the cloud (``keypose_*_input``)."""
+        return self.keypose_gripper_input or self.keypose_motion_input
 
     @property
     def keyframe_rule(self) -> KeyframeRule:

@@ -32,6 +32,7 @@ from .mixed_precision import float32_on_cpu
 from .module_hash import use_identity_hashing
 from .processor_hep import equivariant_normalization_stats
 from .stacked_voxel import StackedVoxelEncoder
+from .state_inputs import state_channel_count, state_channels
 from .unet3d import EquivariantGridEncoder, EquivariantUNet3D
 from .voxelize import voxel_center, voxel_index, voxelize
 
@@ -127,7 +128,7 @@ class HEPPolicy(PreTrainedPolicy):
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
-        logits = planner.keypose_logits(cloud, states[:, -1])
+        logits = planner.keypose_logits(cloud, states)
         keypose = planner.keypose(logits)
         actions, _ = planner.generate(cloud, states, noise=noise, keypose=keypose)
         self._last_keypose_logits, self.last_keypose = logits, keypose
@@ -161,8 +162,8 @@ class HEPPolicy(PreTrainedPolicy):
 
     # --- helpers -----------------------------------------------------------------------------------------------------
     def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
-        state = self._states(batch)[:, -1] if self.config.keypose_gripper_input else None
-        return self.planner.keypose_logits(batch[OBS_POINT_CLOUD], state)
+        states = self._states(batch) if self.config.high_level_reads_state else None
+        return self.planner.keypose_logits(batch[OBS_POINT_CLOUD], states)
 
     def _augment(self, cloud: Tensor, poses: list[Tensor], keypose: Tensor) -> tuple[Tensor, list[Tensor], Tensor]:
         """A random yaw about the workspace axis and sub-voxel shift per sample (augmentation.py); a sample whose
@@ -316,8 +317,10 @@ class HEPModel(nn.Module):
             voxel_size=tuple((extent / grid).tolist()),
             stacked=config.use_stacked_voxels,
         )
-        # rgb, and the gripper state where it disambiguates closed-loop keypose labels
-        self.high_encoder = stacked_voxels(ws_extent, config.grid_size, 3 + int(config.keypose_gripper_input))
+        # rgb, and the state inputs that tell closed-loop keypose labels apart where the cloud cannot (state_inputs.py)
+        state_inputs = state_channel_count(config.n_state_history, config.keypose_gripper_input,
+                                           config.keypose_motion_input)
+        self.high_encoder = stacked_voxels(ws_extent, config.grid_size, 3 + state_inputs)
         self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=tuple(map(fields, config.unet_widths)))
         # Without Frame Transfer the low level sees the whole workspace around its centre instead of a local window.
         low_extent = torch.full((3,), config.local_window) if config.use_frame_transfer else ws_extent
@@ -364,21 +367,24 @@ class HEPModel(nn.Module):
             self.eval()
 
     # --- high level ----------------------------------------------------------------------------------------------
-    def keypose_logits(self, cloud: Tensor, state: Tensor | None = None) -> Tensor:
+    def keypose_logits(self, cloud: Tensor, states: Tensor | None = None) -> Tensor:
         """``(B, N, 6)`` cloud -> ``(B, G, G, G)`` invariant logits over the workspace grid, indexed (x, y, z).
 
-        ``state`` ``(B, D)``: the current (normalized) end-effector state, required with ``keypose_gripper_input``;
-        its gripper entry (invariant) becomes one more per-point channel.
+        ``states`` ``(B, n_state_history, D)``: the (normalized) state history, required with ``keypose_gripper_input``
+        or ``keypose_motion_input``; its invariant channels (state_inputs.py) join every point's colour.
         Equivariant: rotating the cloud by 90 degrees about the workspace axis rotates the logit grid. Shifting it by
         whole voxels shifts the grid only approximately: the U-Net's zero padding and 2x2x2 pooling see where the
         scene sits in the grid.
         """
         c = self.config
-        if c.keypose_gripper_input:
-            if state is None:
-                raise ValueError("keypose_gripper_input=True: keypose_logits needs the current state (B, D)")
-            gripper = state[:, c.layout.gripper_index].to(cloud.dtype)
-            cloud = torch.cat([cloud, gripper[:, None, None].expand(-1, cloud.shape[1], 1)], dim=-1)
+        if c.high_level_reads_state:
+            if states is None:
+                raise ValueError("keypose_gripper_input / keypose_motion_input: keypose_logits needs the state history "
+                                 f"(B, n_state_history={c.n_state_history}, D)")
+            # normalized positions are metric (equivariant_normalization_stats), so displacements are in metres
+            channels = state_channels(states, c.layout, c.keypose_gripper_input, c.keypose_motion_input,
+                                      c.keyframe_still_tolerance).to(cloud.dtype)
+            cloud = torch.cat([cloud, channels[:, None].expand(-1, cloud.shape[1], -1)], dim=-1)
         voxels = voxelize(cloud, self.workspace_min, self.workspace_max, c.grid_size, c.max_points_per_voxel)
         return c.keypose_logit_scale * self.high_unet(self.high_encoder(voxels))
 
@@ -442,13 +448,13 @@ class HEPModel(nn.Module):
             cond_poses = torch.cat([cond_poses, row], dim=1)
         return obs_features, cond_poses, origin
 
-    def high_level_loss(self, cloud: Tensor, keypose: Tensor, state: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def high_level_loss(self, cloud: Tensor, keypose: Tensor, states: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Cross-entropy of the keypose heatmap against the demonstrated keypose, and the ``(B,)`` argmax errors (m).
 
         The target is the one-hot keypose voxel, or with ``keypose_target_sigma > 0`` a Gaussian over voxel centres
         around the continuous keypose (sigma in voxels): rotating or translating the scene moves it with the grid.
         """
-        logits = self.keypose_logits(cloud, state)
+        logits = self.keypose_logits(cloud, states)
         loss = F.cross_entropy(logits.flatten(1).float(), self.keypose_target(keypose))  # float32 under autocast too
         with torch.no_grad():
             errors = (self.keypose(logits) - keypose).norm(dim=-1)
@@ -496,7 +502,7 @@ class HEPModel(nn.Module):
         Returns:
             ``(L_high, L_low, mean keypose error in metres of the argmax)``.
         """
-        loss_high, errors = self.high_level_loss(cloud, keypose, states[:, -1])
+        loss_high, errors = self.high_level_loss(cloud, keypose, states)
         if self.config.low_level_keypose_noise > 0:
             keypose = keypose + self.config.low_level_keypose_noise * torch.randn_like(keypose)
         return loss_high, self.low_level_loss(cloud, states, actions, keypose), float(errors.mean())
@@ -511,7 +517,7 @@ class HEPModel(nn.Module):
         """
         c = self.config
         if keypose is None:
-            keypose = self.keypose(self.keypose_logits(cloud, states[:, -1]))
+            keypose = self.keypose(self.keypose_logits(cloud, states))
         obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
         shape = (cloud.shape[0], c.horizon, c.layout.dim)
         sample = noise.to(cloud) if noise is not None else torch.randn(shape, device=cloud.device, dtype=cloud.dtype)

@@ -347,26 +347,34 @@ def test_keypose_target_peaks_at_the_keypose_voxel_and_rotates_with_the_grid(sig
     assert relative_error(rotated.reshape(2, g, g, g), grid) > 0.5  # not vacuous: the target moved
 
 
-def test_gripper_input_changes_the_heatmap_and_keeps_it_equivariant():
+@pytest.mark.parametrize("state_input", ["keypose_gripper_input", "keypose_motion_input"])
+def test_state_inputs_change_the_heatmap_and_keep_it_equivariant(state_input):
     torch.manual_seed(0)
-    policy = HEPPolicy(make_config(keypose_gripper_input=True))
+    policy = HEPPolicy(make_config(**{state_input: True}))
     torch.nn.init.normal_(policy.model.high_unet.head.weights)  # the zero-initialised head hides every input
     policy.eval()  # escnn expands the filters of the new weights here
     cloud, states = block_scenes()
-    state = states[:, -1]
-    with pytest.raises(ValueError, match="needs the current state"):
+    with pytest.raises(ValueError, match="needs the state history"):
         policy.model.keypose_logits(cloud)
 
     def logits(c, s):
         torch.manual_seed(0)
         return policy.model.keypose_logits(c, s)
 
-    base = logits(cloud, state)
-    closed = state.clone()
-    closed[:, -1] = -state[:, -1] + 0.5
-    assert relative_error(logits(cloud, closed), base) > 1e-3
-    rotated = logits(rotate_about_center(cloud, 1), rotate_about_center(state, 1))
+    base = logits(cloud, states)
+    other = states.clone()
+    if state_input == "keypose_gripper_input":
+        other[:, -1, -1] = -states[:, -1, -1] + 0.5
+    else:  # the same current pose, reached at rest instead of in motion
+        other[:, :-1] = states[:, -1:]
+    assert relative_error(logits(cloud, other), base) > 1e-3
+    rotated = logits(rotate_about_center(cloud, 1), rotate_about_center(states, 1))
     assert relative_error(rotated, torch.rot90(base, 1, dims=(1, 2))) < 1e-4
+
+
+def test_motion_input_needs_a_state_history():
+    with pytest.raises(ValueError, match="keypose_motion_input needs .* n_state_history >= 2, got 1"):
+        make_config(keypose_motion_input=True, n_state_history=1)
 
 
 def test_version_0_1_checkpoints_are_refused_with_their_version():
@@ -389,7 +397,7 @@ def test_low_level_keypose_noise_moves_the_low_levels_training_frame_only():
         """The high level on the demonstrated keypose, then the low level on ``frame_keypose(keypose)``, drawing the
         random numbers in compute_loss's order (the voxelizer's subsets, the frame noise, the diffusion noise)."""
         torch.manual_seed(3)
-        high, _ = model.high_level_loss(cloud, keypose, states[:, -1])
+        high, _ = model.high_level_loss(cloud, keypose, states)
         return high, model.low_level_loss(cloud, states, actions, frame_keypose(keypose))
 
     torch.manual_seed(3)
