@@ -150,6 +150,13 @@ def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, res
             "keypose_far_frames_by_label": dict(sorted(by_label.items(), key=lambda item: int(item[0])))}
 
 
+def state_history(policy: HEPPolicy, index: torch.Tensor) -> torch.Tensor:
+    """``(B, n_state_history, D)`` normalized states up to frames ``index``, as training and closed-loop control give
+    them to the policy (a batch's own ``observation.state`` is the current step only)."""
+    table, n = policy._keyframe_table(), policy.config.n_state_history
+    return policy._normalize(table.state_history(index, n), OBS_STATE)
+
+
 @torch.no_grad()
 def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: int) -> dict:
     """Keypose and executed-action position errors (metres) of ``policy`` on every frame of ``dataset``: means, and
@@ -159,11 +166,11 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
     keypose_err, action_err, indices, predicted = [], {"predicted": [], "demonstrated": []}, [], []
     for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
         index, obs = batch["index"], pre({k: batch[k] for k in (OBS_POINT_CLOUD, OBS_STATE)})
-        states = policy._normalize(table.state_history(index, c.n_state_history), OBS_STATE)
+        states = state_history(policy, index)
         target = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps, :3]
         truth = table.keypose(index)
         indices.append(index)
-        predicted.append(policy.predict_keypose(obs))
+        predicted.append(policy.predict_keypose({**obs, OBS_STATE: states}))
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", None), ("demonstrated", truth)):
             actions, _ = policy.model.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
@@ -225,9 +232,8 @@ def training_loss(policy: HEPPolicy, batch: dict, high_only: bool) -> tuple[torc
     """The loss a training step backpropagates and its logged parts: the policy's, or the high level's alone."""
     if not high_only:
         return policy.forward(batch)
-    table = policy._keyframe_table()
-    keypose, states = table.keypose(batch["index"]), table.state_history(batch["index"], policy.config.n_state_history)
-    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, policy._normalize(states, OBS_STATE))
+    keypose, states = policy._keyframe_table().keypose(batch["index"]), state_history(policy, batch["index"])
+    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, states)
     return loss, {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
 
 
@@ -284,7 +290,8 @@ def main(argv: list[str] | None = None) -> None:
             step += 1
             if step % args.every == 0 or step == 1:
                 with torch.no_grad():
-                    logits = policy._keypose_logits(batch).flatten(1)
+                    history = {**batch, OBS_STATE: state_history(policy, batch["index"])}
+                    logits = policy._keypose_logits(history).flatten(1)
                 margin = float((logits.max(1).values - logits.median(1).values).mean())
                 row = {"step": step, "wall_s": round(time.time() - start, 1),
                        "lr": [g["lr"] for g in optimizer.param_groups], **parts, "logit_margin": margin,

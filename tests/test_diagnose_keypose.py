@@ -107,3 +107,15 @@ def test_keyframe_confusions_tell_earlier_and_later_keyframes_from_elsewhere(dat
     assert elsewhere["keypose_far_frames_at_an_earlier_keyframe"] == 0.0
     assert elsewhere["keypose_far_frames_at_a_later_keyframe"] == 0.0
     assert sum(c[2] for c in elsewhere["keypose_far_frames_by_label"].values()) == n  # every frame, elsewhere
+
+
+def test_the_judge_gives_the_high_level_the_state_history_training_gives_it(dataset):
+    policy, _, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
+                                                                          "keypose_motion_input": True})
+    table = policy._keyframe_table()
+    states = diagnose.state_history(policy, torch.tensor([0, 5, 31]))  # episodes of 30 frames: the second from 30
+    assert states.shape == (3, policy.config.n_state_history, 10)
+    torch.testing.assert_close(states[1], policy._normalize(table.states[3:6], "observation.state"))
+    assert not torch.equal(states[1, 0], states[1, -1])  # not vacuous: the arm moves over frames 3-5
+    assert torch.equal(states[0], states[0, :1].expand_as(states[0]))  # an episode's first frame: its state repeated
+    torch.testing.assert_close(states[2], policy._normalize(table.states[[30, 30, 31]], "observation.state"))
