@@ -17,11 +17,13 @@ autocast where the preset's ``use_amp`` is on: ``--set use_amp=false`` trains fl
 Before training it prints (and writes as the first row) the label statistics of the dataset: how many keypose
 labels fall outside the workspace box (clamped onto the grid border), and how often two frames of one episode with
 near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
-one voxel apart (the ambiguity of closed-loop labels at a gripper change), and the fewest and most keyframes the
-rule finds in one episode (a spread: demos of one task segmented differently, e.g. a slow-down that falls just
-under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause thresholds at which every
-episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``, each with that count; keyframes
-closer than one voxel to the next count as one, ``distinct_keyframes_per_episode_range``). The ranges are those at the
+one voxel apart (the ambiguity of closed-loop labels at a gripper change or a pause) and how many of those pairs the
+high level's optional state inputs tell apart (``of_them_told_apart_by_the_gripper_input``, ``..._motion_input``), and
+the fewest and most keyframes the rule finds in one episode (a spread: demos of one task segmented differently, e.g. a
+slow-down that falls just under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause
+thresholds at which every episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``, each
+with that count; keyframes closer than one voxel to the next count as one, ``distinct_keyframes_per_episode_range``).
+The ranges are those at the
 rule training uses (``still_tolerance_used`` and ``max_gap_used``: the configured ones, or those
 ``keyframe_make_consistent`` picked).
 
@@ -51,8 +53,13 @@ from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
+from lerobot_hep.policy.state_inputs import state_channels
 from lerobot_hep.policy.voxelize import voxel_index
 from lerobot_hep.presets import preset_path
+
+# A state input tells two frames apart where one of its channels differs by more than this: near rest, a speed
+# difference of 0.65 keyframe_still_tolerance (log1p(0.65) = 0.5); a quarter of the gripper's normalized range.
+STATE_INPUT_DIFFERENCE = 0.5
 
 
 def build_policy(root: Path, preset: Path, overrides: dict) -> tuple[HEPPolicy, LeRobotDataset, object]:
@@ -73,6 +80,13 @@ def build_policy(root: Path, preset: Path, overrides: dict) -> tuple[HEPPolicy, 
     return policy, dataset, pre
 
 
+def state_history(policy: HEPPolicy, index: torch.Tensor) -> torch.Tensor:
+    """``(B, n_state_history, D)`` normalized states up to frames ``index``, as training and closed-loop control give
+    them to the policy (a batch's own ``observation.state`` is the current step only)."""
+    table, n = policy._keyframe_table(), policy.config.n_state_history
+    return policy._normalize(table.state_history(index, n), OBS_STATE)
+
+
 def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: float) -> dict:
     """Clamped keypose labels and closed-loop label ambiguity between near-identical clouds of one episode."""
     c, table = policy.config, policy._keyframe_table()
@@ -90,7 +104,12 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         grid[(idx[:, 0] * c.grid_size + idx[:, 1]) * c.grid_size + idx[:, 2]] = True
         occupancy.append(grid)
     occupancy = torch.stack(occupancy).float()
+    # the high level's optional state inputs (state_inputs.py) of every frame, as it sees them
+    states = state_history(policy, torch.arange(n))
+    inputs = {name: state_channels(states, c.layout, gripper=name == "gripper", motion=name == "motion",
+                                   motion_unit=c.keyframe_still_tolerance) for name in ("gripper", "motion")}
     pairs = ambiguous = 0
+    told_apart = dict.fromkeys(inputs, 0)
     episodes = torch.unique(table.episode_start)
     for start in episodes.tolist():
         frames = torch.nonzero(table.episode_start == start).flatten()
@@ -101,7 +120,11 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         near = torch.triu(iou >= iou_threshold, diagonal=1)
         dist = (keyposes[frames].unsqueeze(1) - keyposes[frames].unsqueeze(0)).norm(dim=-1)
         pairs += int(near.sum())
-        ambiguous += int((near & (dist > c.keypose_resolution)).sum())
+        ambiguous_here = near & (dist > c.keypose_resolution)
+        ambiguous += int(ambiguous_here.sum())
+        for name, x in inputs.items():
+            differ = (x[frames].unsqueeze(1) - x[frames].unsqueeze(0)).abs().amax(-1) > STATE_INPUT_DIFFERENCE
+            told_apart[name] += int((ambiguous_here & differ).sum())
     counts = [len(k) for k in table.keyframes]
     return {
         "frames": n,
@@ -119,6 +142,8 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         "labels_outside_box_per_axis": per_axis,
         "near_identical_pairs": pairs,
         "near_identical_pairs_with_labels_over_one_voxel_apart": ambiguous,
+        # of those, the pairs whose keypose_gripper_input / keypose_motion_input channels differ: told apart by them
+        **{f"of_them_told_apart_by_the_{name}_input": count for name, count in told_apart.items()},
         "iou_threshold": iou_threshold,
     }
 
@@ -148,13 +173,6 @@ def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, res
     return {"keypose_far_frames_at_an_earlier_keyframe": earlier / len(index),
             "keypose_far_frames_at_a_later_keyframe": later / len(index),
             "keypose_far_frames_by_label": dict(sorted(by_label.items(), key=lambda item: int(item[0])))}
-
-
-def state_history(policy: HEPPolicy, index: torch.Tensor) -> torch.Tensor:
-    """``(B, n_state_history, D)`` normalized states up to frames ``index``, as training and closed-loop control give
-    them to the policy (a batch's own ``observation.state`` is the current step only)."""
-    table, n = policy._keyframe_table(), policy.config.n_state_history
-    return policy._normalize(table.state_history(index, n), OBS_STATE)
 
 
 @torch.no_grad()

@@ -30,7 +30,11 @@ def test_label_statistics_find_the_ambiguous_closed_loop_labels(dataset):
     # every synthetic episode shows one static cloud for its 30 frames: all pairs are near-identical, and the pairs
     # that straddle a keyframe carry labels more than one voxel apart
     assert stats["frames"] == 60 and stats["near_identical_pairs"] == 2 * 30 * 29 // 2
-    assert 0 < stats["near_identical_pairs_with_labels_over_one_voxel_apart"] < stats["near_identical_pairs"]
+    ambiguous = stats["near_identical_pairs_with_labels_over_one_voxel_apart"]
+    assert 0 < ambiguous < stats["near_identical_pairs"]
+    # the arm moves between the keyframes and rests at them: its motion tells most of those pairs apart
+    assert ambiguous / 2 < stats["of_them_told_apart_by_the_motion_input"] <= ambiguous
+    assert 0 <= stats["of_them_told_apart_by_the_gripper_input"] <= ambiguous
     assert stats["labels_outside_box"] == 0 and stats["keyframes_per_episode"] == 4.0
     assert stats["keyframes_per_episode_range"] == [4, 4]
     # the pause at the block and the gripper's closing there share one place: one distinct keyframe
