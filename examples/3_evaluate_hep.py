@@ -9,7 +9,9 @@ sampling, normalization) -> ``select_action`` (a new action chunk whenever the q
 
 Before the rollouts, the high level's keypose ``t_high`` is predicted for the first observation and for the same
 cloud rotated by 90 degrees about the workspace's vertical centre axis: HEP is SO(2)-equivariant (C4 in the CPU
-preset), so the second keypose is the first one rotated, up to float rounding.
+preset), so the second keypose is the first one rotated, up to float rounding. ``--trace`` prints, for every chunk
+the policy plans, the end effector's position and the keypose ``t_high`` it planned from (where a rollout loops or
+stalls, this shows which keyframe the high level keeps choosing).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--task", default="pick_lift")
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--seed", type=int, default=100_000, help="first episode seed (demos use seeds from 0)")
+    parser.add_argument("--trace", action="store_true", help="print each planned chunk's keypose t_high")
     args = parser.parse_args(argv)
 
     policy = HEPPolicy.from_pretrained(args.policy).eval()
@@ -47,10 +50,16 @@ def main(argv: list[str] | None = None) -> None:
 
     # The symmetry check, on the first observation.
     observation, _ = env.reset(seed=args.seed)
-    cloud = policy_input(preprocessor, observation)["observation.point_cloud"]
+    batch = policy_input(preprocessor, observation)
     centre = (torch.tensor(policy.config.workspace_min) + torch.tensor(policy.config.workspace_max)) / 2
-    keypose = policy.predict_keypose({"observation.point_cloud": cloud})[0]
-    rotated = policy.predict_keypose({"observation.point_cloud": rotate_points_z(cloud, math.pi / 2, centre)})[0]
+    state = batch["observation.state"].clone()  # the high level may read it (keypose_*_input): rotate it too
+    state[..., :3] -= centre
+    state = policy.config.layout.rotate_z(state, math.pi / 2)
+    state[..., :3] += centre
+    keypose = policy.predict_keypose(batch)[0]
+    rotated = policy.predict_keypose({"observation.point_cloud": rotate_points_z(batch["observation.point_cloud"],
+                                                                                 math.pi / 2, centre),
+                                      "observation.state": state})[0]
     expected = rotate_points_z(keypose[None], math.pi / 2, centre)[0]
     print(f"t_high {keypose.tolist()}; of the scene rotated by 90 deg: {rotated.tolist()} "
           f"(rotated t_high differs by {1000 * (rotated - expected).norm():.3f} mm)")
@@ -61,7 +70,11 @@ def main(argv: list[str] | None = None) -> None:
         policy.reset()
         done, steps, info = False, 0, {}
         while not done:
+            planned_before = policy.last_keypose  # select_action replaces it whenever it plans a new chunk
             action = postprocessor(policy.select_action(policy_input(preprocessor, observation)))
+            if args.trace and policy.last_keypose is not planned_before:
+                print(f"  step {steps:3d}: end effector at {_cm(observation['agent_pos'][:3])}, "
+                      f"planned t_high {_cm(policy.last_keypose[0])}")
             observation, _, terminated, truncated, info = env.step(action[0].numpy())
             done, steps = terminated or truncated, steps + 1
         successes.append(bool(info["is_success"]))
@@ -69,6 +82,10 @@ def main(argv: list[str] | None = None) -> None:
               f"after {steps} steps")
     env.close()
     print(f"success rate on {args.task}: {sum(successes)}/{len(successes)}")
+
+
+def _cm(xyz) -> str:
+    return "[" + ", ".join(f"{100 * float(v):6.1f}" for v in xyz) + "] cm"
 
 
 if __name__ == "__main__":

@@ -30,7 +30,10 @@ def test_examples_generate_train_and_evaluate(tmp_path, capsys):
     assert {"config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"} <= {
         p.name for p in hep.iterdir()}
 
-    example("3_evaluate_hep").main(["--policy", str(hep), "--task", "reach_target", "--episodes", "1"])
+    example("3_evaluate_hep").main(["--policy", str(hep), "--task", "reach_target", "--episodes", "1", "--trace"])
     out = capsys.readouterr().out
+    # the first chunk is planned at step 0, the next ones every n_action_steps (9 closed-loop) steps
+    assert re.search(r"step   0: end effector at \[.*\] cm, planned t_high \[.*\] cm", out)
+    assert re.search(r"step   9: end effector", out)
     assert float(re.search(r"differs by ([0-9.]+) mm", out).group(1)) < 0.01  # C4-equivariant keypose
     assert re.search(r"success rate on reach_target: [01]/1", out)

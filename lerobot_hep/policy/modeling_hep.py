@@ -182,6 +182,9 @@ class HEPPolicy(PreTrainedPolicy):
     def _states(self, batch: dict[str, Tensor]) -> Tensor:
         if len(self._queues[OBS_STATE]) > 0:
             return torch.stack(list(self._queues[OBS_STATE]), dim=1)
+        if OBS_STATE not in batch:
+            raise ValueError(f"HEP needs '{OBS_STATE}' in the batch: the low level reads the state history, and the "
+                             "high level too with keypose_gripper_input or keypose_motion_input")
         states = _state_history(batch[OBS_STATE])
         n = self.config.n_state_history
         if states.shape[1] < n:  # a single observation: repeat it, as the queues do at an episode start

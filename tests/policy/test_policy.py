@@ -356,6 +356,8 @@ def test_state_inputs_change_the_heatmap_and_keep_it_equivariant(state_input):
     cloud, states = block_scenes()
     with pytest.raises(ValueError, match="needs the state history"):
         policy.model.keypose_logits(cloud)
+    with pytest.raises(ValueError, match="needs 'observation.state' in the batch"):
+        policy.predict_keypose({"observation.point_cloud": cloud})
 
     def logits(c, s):
         torch.manual_seed(0)
