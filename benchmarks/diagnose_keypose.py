@@ -23,9 +23,8 @@ the fewest and most keyframes the rule finds in one episode (a spread: demos of 
 slow-down that falls just under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause
 thresholds at which every episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``, each
 with that count; keyframes closer than one voxel to the next count as one, ``distinct_keyframes_per_episode_range``).
-The ranges are those at the
-rule training uses (``still_tolerance_used`` and ``max_gap_used``: the configured ones, or those
-``keyframe_make_consistent`` picked).
+The ranges are those at the rule training uses (``still_tolerance_used`` and ``max_gap_used``: the configured ones, or
+those ``keyframe_make_consistent`` picked).
 
 ``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
 one row with the keypose error (mean, 90th percentile, share of frames off by more than one voxel side, and the

@@ -6,7 +6,9 @@ same, yet their labels are a keyframe apart. The state history tells them apart 
 and so does the gripper opening across a grasp. These inputs keep the policy's symmetry: the gripper opening, and
 for each step of the history the horizontal length and the vertical component of the end effector's displacement,
 are invariant under translations and rotations about z. They enter the stacked-voxel encoder as extra per-point
-scalars, beside the colour, so its T(3) x C_N equivariance is untouched.
+scalars, beside the colour, so its T(3) x C_N equivariance is untouched. Both are off by default: on held-out demos
+the motion removes the confusion, but in closed loop a high level that reads it follows the arm's own motion
+(docs/design.md, "What the high level reads besides the cloud", has the rows).
 """
 
 from __future__ import annotations
