@@ -26,7 +26,7 @@ from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
 
 import lerobot_hep  # noqa: F401  (registers the gymnasium ids hep_sim/<task>-v0 and --policy.type=hep)
-from lerobot_hep.policy.geometry import rotate_points_z
+from lerobot_hep.policy.augmentation import transform_scene
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 
 
@@ -52,15 +52,13 @@ def main(argv: list[str] | None = None) -> None:
     observation, _ = env.reset(seed=args.seed)
     batch = policy_input(preprocessor, observation)
     centre = (torch.tensor(policy.config.workspace_min) + torch.tensor(policy.config.workspace_max)) / 2
-    state = batch["observation.state"].clone()  # the high level may read it (keypose_*_input): rotate it too
-    state[..., :3] -= centre
-    state = policy.config.layout.rotate_z(state, math.pi / 2)
-    state[..., :3] += centre
-    keypose = policy.predict_keypose(batch)[0]
-    rotated = policy.predict_keypose({"observation.point_cloud": rotate_points_z(batch["observation.point_cloud"],
-                                                                                 math.pi / 2, centre),
-                                      "observation.state": state})[0]
-    expected = rotate_points_z(keypose[None], math.pi / 2, centre)[0]
+    keypose = policy.predict_keypose(batch)
+    # the whole scene turned: the cloud, and the state (which the high level reads with keypose_*_input)
+    quarter_turn, no_shift = torch.full((1,), math.pi / 2), torch.zeros(1, 3)
+    cloud, (state,), expected = transform_scene(batch["observation.point_cloud"], [batch["observation.state"][:, None]],
+                                                keypose, policy.config.layout, centre, quarter_turn, no_shift)
+    rotated = policy.predict_keypose({"observation.point_cloud": cloud, "observation.state": state[:, 0]})[0]
+    keypose, expected = keypose[0], expected[0]
     print(f"t_high {keypose.tolist()}; of the scene rotated by 90 deg: {rotated.tolist()} "
           f"(rotated t_high differs by {1000 * (rotated - expected).norm():.3f} mm)")
 
