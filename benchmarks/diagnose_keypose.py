@@ -79,13 +79,6 @@ def build_policy(root: Path, preset: Path, overrides: dict) -> tuple[HEPPolicy, 
     return policy, dataset, pre
 
 
-def state_history(policy: HEPPolicy, index: torch.Tensor) -> torch.Tensor:
-    """``(B, n_state_history, D)`` normalized states up to frames ``index``, as training and closed-loop control give
-    them to the policy (a batch's own ``observation.state`` is the current step only)."""
-    table, n = policy._keyframe_table(), policy.config.n_state_history
-    return policy._normalize(table.state_history(index, n), OBS_STATE)
-
-
 def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: float) -> dict:
     """Clamped keypose labels and closed-loop label ambiguity between near-identical clouds of one episode."""
     c, table = policy.config, policy._keyframe_table()
@@ -104,7 +97,7 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         occupancy.append(grid)
     occupancy = torch.stack(occupancy).float()
     # the high level's optional state inputs (state_inputs.py) of every frame, as it sees them
-    states = state_history(policy, torch.arange(n))
+    states = policy.dataset_state_history(torch.arange(n))
     inputs = {name: state_channels(states, c.layout, gripper=name == "gripper", motion=name == "motion",
                                    motion_unit=c.keyframe_still_tolerance) for name in ("gripper", "motion")}
     pairs = ambiguous = 0
@@ -183,7 +176,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
     keypose_err, action_err, indices, predicted = [], {"predicted": [], "demonstrated": []}, [], []
     for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
         index, obs = batch["index"], pre({k: batch[k] for k in (OBS_POINT_CLOUD, OBS_STATE)})
-        states = state_history(policy, index)
+        states = policy.dataset_state_history(index)
         target = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps, :3]
         truth = table.keypose(index)
         indices.append(index)
@@ -249,7 +242,7 @@ def training_loss(policy: HEPPolicy, batch: dict, high_only: bool) -> tuple[torc
     """The loss a training step backpropagates and its logged parts: the policy's, or the high level's alone."""
     if not high_only:
         return policy.forward(batch)
-    keypose, states = policy._keyframe_table().keypose(batch["index"]), state_history(policy, batch["index"])
+    keypose, states = policy._keyframe_table().keypose(batch["index"]), policy.dataset_state_history(batch["index"])
     loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, states)
     return loss, {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
 
@@ -307,7 +300,7 @@ def main(argv: list[str] | None = None) -> None:
             step += 1
             if step % args.every == 0 or step == 1:
                 with torch.no_grad():
-                    history = {**batch, OBS_STATE: state_history(policy, batch["index"])}
+                    history = {**batch, OBS_STATE: policy.dataset_state_history(batch["index"])}
                     logits = policy._keypose_logits(history).flatten(1)
                 margin = float((logits.max(1).values - logits.median(1).values).mean())
                 row = {"step": step, "wall_s": round(time.time() - start, 1),

@@ -117,7 +117,7 @@ def test_the_judge_gives_the_high_level_the_state_history_training_gives_it(data
     policy, _, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
                                                                           "keypose_motion_input": True})
     table = policy._keyframe_table()
-    states = diagnose.state_history(policy, torch.tensor([0, 5, 31]))  # episodes of 30 frames: the second from 30
+    states = policy.dataset_state_history(torch.tensor([0, 5, 31]))  # episodes of 30 frames: the second from 30
     assert states.shape == (3, policy.config.n_state_history, 10)
     torch.testing.assert_close(states[1], policy._normalize(table.states[3:6], "observation.state"))
     assert not torch.equal(states[1, 0], states[1, -1])  # not vacuous: the arm moves over frames 3-5

@@ -108,7 +108,7 @@ class HEPPolicy(PreTrainedPolicy):
             actions = table.open_loop_actions(index, c.horizon)
         else:
             actions = table.closed_loop_actions(index, c.horizon)
-        states = self._normalize(table.state_history(index, c.n_state_history), OBS_STATE).to(device)
+        states = self.dataset_state_history(index).to(device)
         actions = self._normalize(actions, ACTION).to(device)
         keypose = table.keypose(index).to(device)  # xyz is not rescaled by the normalizer (metric frames)
         cloud = batch[OBS_POINT_CLOUD]
@@ -117,6 +117,12 @@ class HEPPolicy(PreTrainedPolicy):
         loss_high, loss_low, keypose_error = self.model.compute_loss(cloud, states, actions, keypose)
         loss = c.high_level_loss_weight * loss_high + loss_low
         return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), "keypose_error_m": keypose_error}
+
+    def dataset_state_history(self, index: Tensor) -> Tensor:
+        """``(B, n_state_history, D)`` normalized states up to the training dataset's frames ``index`` (the first state
+        repeated before an episode start): what training conditions on, where a batch's ``observation.state`` holds
+        the current step only."""
+        return self._normalize(self._keyframe_table().state_history(index, self.config.n_state_history), OBS_STATE)
 
     @torch.no_grad()
     @float32_on_cpu
