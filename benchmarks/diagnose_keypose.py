@@ -171,8 +171,9 @@ def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, res
 def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: int) -> dict:
     """Keypose and executed-action position errors (metres) of ``policy`` on every frame of ``dataset``: means, and
     for the keypose also the 90th percentile, the share of frames off by more than one voxel side and where those
-    go (:func:`keyframe_confusions`)."""
-    c, table = policy.config, policy._keyframe_table()
+    go (:func:`keyframe_confusions`). Judged on the weights that plan (:attr:`HEPPolicy.planner`: the EMA with
+    ``use_ema``), the high level's keypose feeding the low level as in :meth:`HEPPolicy.predict_action_chunk`."""
+    c, table, planner = policy.config, policy._keyframe_table(), policy.planner
     keypose_err, action_err, indices, predicted = [], {"predicted": [], "demonstrated": []}, [], []
     for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
         index, obs = batch["index"], pre({k: batch[k] for k in (OBS_POINT_CLOUD, OBS_STATE)})
@@ -182,8 +183,8 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         indices.append(index)
         predicted.append(policy.predict_keypose({**obs, OBS_STATE: states}))
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
-        for name, keypose in (("predicted", None), ("demonstrated", truth)):
-            actions, _ = policy.model.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
+        for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):
+            actions, _ = planner.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
     keypose_err = torch.cat(keypose_err)
     row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),

@@ -123,3 +123,26 @@ def test_the_judge_gives_the_high_level_the_state_history_training_gives_it(data
     assert not torch.equal(states[1, 0], states[1, -1])  # not vacuous: the arm moves over frames 3-5
     assert torch.equal(states[0], states[0, :1].expand_as(states[0]))  # an episode's first frame: its state repeated
     torch.testing.assert_close(states[2], policy._normalize(table.states[[30, 30, 31]], "observation.state"))
+
+
+def test_the_judge_plans_with_the_weights_that_plan(dataset):
+    """Held-out errors come from :attr:`HEPPolicy.planner` (the EMA), not from the trained weights beside it."""
+    policy, ds, pre = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
+                                                                             "num_inference_steps": 2})
+    policy.update()  # the EMA's first update copies the trained weights: from here on it is what plans
+    assert policy.planner is policy.ema.module
+    policy.eval()
+
+    def judge() -> dict:
+        torch.manual_seed(0)  # the same diffusion noise for every call
+        return diagnose.heldout_errors(policy, ds, pre, batch_size=30)
+
+    planned = judge()
+    with torch.no_grad():  # the trained weights drift away from the EMA, as they do after a training step
+        for p in policy.model.parameters():
+            p.add_(torch.randn_like(p))
+    assert judge() == planned
+    with torch.no_grad():  # and the EMA moving does change the judgement (the check is not vacuous)
+        for p in policy.ema.module.denoiser.parameters():
+            p.add_(torch.randn_like(p))
+    assert judge()["action_error_m/demonstrated_keypose"] != planned["action_error_m/demonstrated_keypose"]
