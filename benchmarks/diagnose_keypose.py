@@ -224,7 +224,7 @@ def judge_checkpoint(args, overrides: dict) -> None:
     policy = HEPPolicy.from_pretrained(args.checkpoint)
     for k, v in overrides.items():
         setattr(policy.config, k, v)
-    policy.model.noise_scheduler = make_noise_scheduler(policy.config)
+    policy.planner.noise_scheduler = make_noise_scheduler(policy.config)  # a --set sampler: the weights that plan
     policy.eval()
     dataset = LeRobotDataset("local/heldout", root=args.root)
     policy.use_keyframes_from(args.root)

@@ -59,11 +59,17 @@ def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
     assert steps[0]["grad_norm/head"] > 0 and steps[0]["grad_norm/low_level"] > 0
 
 
-def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path):
+def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch):
     from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
+
+    judged = []  # the scheduler each judged policy plans with: a --set sampler must reach the planning weights
+    heldout_errors = diagnose.heldout_errors
+    monkeypatch.setattr(diagnose, "heldout_errors", lambda policy, *a: judged.append(
+        type(policy.planner.noise_scheduler).__name__) or heldout_errors(policy, *a))
 
     policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
                                                                           "num_inference_steps": 2})
+    policy.update()  # a checkpoint of lerobot-train's: the EMA, updated every step, plans
     pre, post = make_hep_pre_post_processors(policy.config, ds.meta.stats)
     for part in (policy, pre, post):
         part.save_pretrained(tmp_path / "ckpt")
@@ -72,6 +78,7 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path):
                    "--set", 'noise_scheduler_type="DDIM"', "--out", str(out)])
     row = json.loads(out.read_text())
     assert row["frames"] == 60 and row["settings"] == {"noise_scheduler_type": "DDIM"}
+    assert judged == ["DDIMScheduler"]  # the preset's is DDPM
     for key in ("keypose_error_m", "keypose_error_m_p90", "action_error_m/predicted_keypose",
                 "last_action_error_m/demonstrated_keypose"):
         assert 0 < row[key] < 1, key  # metres, finite: an untrained policy is off, but inside the workspace scale
