@@ -20,11 +20,12 @@ or ``--eval-variant "ddim10=--policy.noise_scheduler_type=DDIM --policy.num_infe
 Training saves a checkpoint every ``--eval-every`` steps; each is evaluated with ``--eval-episodes`` episodes on seeds
 from ``run_grid.EVAL_SEED0 + 1000 * seed`` (disjoint from the demos'). Every evaluated checkpoint appends one row
 ``{task, method, demos, seed, rev, step, train_steps, train_wall_s, eval_wall_s, success, ci_low, ci_high, episodes,
-loss, keypose_error_m, loss_high, loss_low}`` to ``<out>/curves.jsonl`` (``train_steps``: the schedule's length; HEP
-alone logs the last three). ``train_wall_s`` is the training compute up to
-that step (the sum of lerobot-train's per-step update and data-loading times, so a resumed run adds no start-up
-time); the losses and the keypose error are lerobot-train's window averages at that step. Resumable: an interrupted
-training run continues from its last checkpoint, and evaluated checkpoints are skipped. Afterwards
+loss, keypose_error_m, loss_high, loss_low, machine}`` to ``<out>/curves.jsonl`` (``train_steps``: the schedule's
+length; HEP alone logs ``keypose_error_m``, ``loss_high`` and ``loss_low``; ``machine``: the CPU of the process
+that wrote the row, ``run_grid.machine``). ``train_wall_s`` is the training compute up to that step (the sum of
+lerobot-train's per-step update and data-loading times, so a resumed run adds no start-up time); the losses and the
+keypose error are lerobot-train's window averages at that step. Resumable: an interrupted training run continues
+from its last checkpoint, and evaluated checkpoints are skipped. Afterwards
 ``<out>/curves.png`` shows, one row per task, success against steps and training time and the keypose error
 against steps.
 """
@@ -50,6 +51,7 @@ from run_grid import (
     demos_dataset,
     eval_args,
     load_rows,
+    machine,
     method_args,
     tree_env,
 )
@@ -183,7 +185,8 @@ def main(argv: list[str] | None = None) -> None:
             log = logged.get(step, {})
             row = {**ident, "train_wall_s": log.get("train_wall_s"),
                    "eval_wall_s": round(eval_wall, 1), "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
-                   **{k: log.get(k) for k in ("loss", "keypose_error_m", "loss_high", "loss_low")}}
+                   **{k: log.get(k) for k in ("loss", "keypose_error_m", "loss_high", "loss_low")},
+                   "machine": machine()}
             with curves.open("a") as f:  # appended only once the row is complete
                 f.write(json.dumps(row) + "\n")
             print(f"{ident['method']} @ {rev} step {step}: success {success:.2f} [{lo:.2f}, {hi:.2f}], keypose error "

@@ -24,7 +24,7 @@ resumed by rerunning the same command (the interrupted row is redone from scratc
 ``<out>/data/<task>_<demos>`` (demo seeds from 0, the suite's video camera stored for the diffusion baseline);
 evaluation uses seeds from ``EVAL_SEED0 + 1000 * seed``, disjoint from the demo seeds. Every method gets the same
 ``--steps`` and batch size. ``wall_s`` is training + evaluation time, split into ``train_wall_s`` and ``eval_wall_s``
-(demo generation is cached and excluded).
+(demo generation is cached and excluded); ``machine`` names the CPU they were measured on (:func:`machine`).
 
 A row is ``(task, method, demos, seed, train_steps, train_range)``: each budget gets its own table. The last
 checkpoint of a ``learning_curve.py`` run of a grid method (``step == train_steps`` in ``<out>/curves.jsonl``) is a
@@ -44,6 +44,7 @@ import os
 import shutil
 import subprocess
 import time
+from collections import Counter
 from pathlib import Path
 
 from lerobot_hep.commands import eval_command, generate_command, run_stage, train_command
@@ -181,7 +182,7 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     return {"task": task, "method": method, "demos": demos, "success": success, "seed": seed, "episodes": n,
             "train_steps": steps, "wall_s": round(time.time() - start, 1), "train_wall_s": round(train_wall, 1),
             "eval_wall_s": round(time.time() - start - train_wall, 1), "ci_low": lo, "ci_high": hi,
-            "train_range": setting, "rev": rev}
+            "train_range": setting, "rev": rev, "machine": machine()}
 
 
 def load_rows(path: Path) -> list[dict]:
@@ -222,6 +223,25 @@ def code_rev() -> str:
     presets differ from the commit: the ``rev`` of the rows it writes."""
     return git("rev-parse", "--short", "HEAD") + (
         "+dirty" if git("status", "--porcelain", "lerobot_hep", "configs") else "")
+
+
+@functools.cache
+def machine() -> str:
+    """The machine a row ran on, as rows record it (``machine``): CPU model, cores, torch's CPU kernel level and
+    whether it has bfloat16 arithmetic, which the presets train with (e.g. ``"AMD EPYC, 2 cores, AVX2"``). Training
+    minutes compare only between rows of one machine."""
+    import platform
+
+    import torch
+
+    from lerobot_hep.policy.configuration_hep import cpu_has_native_bfloat16
+
+    cpuinfo = Path("/proc/cpuinfo")
+    names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
+             if line.startswith("model name")] if cpuinfo.exists() else []
+    parts = [names[0] if names else platform.processor() or platform.machine(), f"{os.cpu_count()} cores",
+             torch.backends.cpu.get_cpu_capability()]
+    return ", ".join(parts + (["bfloat16"] if cpu_has_native_bfloat16() else []))
 
 
 @functools.cache
@@ -291,6 +311,13 @@ def _success_table(rows: list[dict]) -> list[str]:
         cells += [f"{sum(success[t] for t in tasks) / len(tasks):.2f}" if d == PUBLISHED_DEMOS else "–" for d in demos]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines
+
+
+def _machines(rows: list[dict]) -> str:
+    """The machines ``rows`` ran on, with their row counts, most rows first (rows from before ``machine`` was
+    recorded: "not recorded")."""
+    counts = Counter(r.get("machine", "not recorded") for r in rows)
+    return "; ".join(f"{name} ({n} row{'s' * (n > 1)})" for name, n in counts.most_common())
 
 
 def _minutes_table(rows: list[dict]) -> list[str]:
@@ -406,13 +433,15 @@ def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
     lines = ["# Benchmark grid", "", "Success rate [Wilson 95 % CI] of `lerobot-eval` episodes on seeds disjoint from "
              "the demos, pooled over training seeds; one table per suite and training budget (steps at batch 16, "
              "every method alike). Rows: `grid.jsonl`, and the last checkpoint of each learning curve of a grid "
-             "method (`curves.jsonl`). All on 2 CPU cores; training minutes depend on what else ran beside (see "
+             "method (`curves.jsonl`). All on 2 CPU cores; training minutes depend on the machine (each table lists "
+             "its rows' machines; machines of one kind differ up to 3x in speed) and on what else ran beside (see "
              "each row's `train_wall_s`)."]
     plots, plotted = [], set()
     for suite, steps, suite_rows in _tables(rows):
         lines += ["", f"## {SUITES[suite].title} (`{SUITES[suite].env_type}`), {steps:,} training steps", "",
                   f"Seeds: {sorted({r['seed'] for r in suite_rows})}; episodes per row: "
-                  f"{sorted({r['episodes'] for r in suite_rows})}.", "", *_success_table(suite_rows), "",
+                  f"{sorted({r['episodes'] for r in suite_rows})}; machines: {_machines(suite_rows)}.", "",
+                  *_success_table(suite_rows), "",
                   *([f"Published rows: {PUBLISHED_PROTOCOL[suite]}.", ""] if suite in PUBLISHED else []),
                   *_minutes_table(suite_rows)]
         if equal_time := _equal_time_table(suite_rows, list(curves)):
@@ -428,6 +457,7 @@ def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
     if restricted:
         agg = {(steps, *k): v for _, steps, rs in _tables(rows) for k, v in aggregate_success(rs).items()}
         lines += ["", "## Generalization: demos from a restricted placement range, evaluation on the full range", "",
+                  f"Machines: {_machines(restricted)}.", "",
                   "| task | train range | demos | steps | method | success [95 % CI] | same demos count, full range |",
                   "|---|---|---|---|---|---|---|"]
         for r in sorted(restricted, key=lambda r: (r["task"], r["train_range"], int(r["demos"]), r["method"])):

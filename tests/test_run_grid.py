@@ -61,6 +61,20 @@ def test_report_tables_means_and_generalization(tmp_path):
     assert (tmp_path / "success_by_method.png").stat().st_size > 0
 
 
+def test_rows_name_their_machine_and_each_table_lists_its_machines(tmp_path):
+    import torch
+
+    here = run_grid.machine()  # what run_row and learning_curve.py write into each row
+    assert f"{os.cpu_count()} cores, {torch.backends.cpu.get_cpu_capability()}" in here
+    rows = [{**row("pick_lift", "hep", 10, 0.9), "machine": here}, {**row("pick_lift", "hep", 10, 0.8, seed=1),
+            "machine": here}, row("reach_target", "hep", 10, 0.5),  # from before rows named their machine
+            {**row("reach_target", "hep", 10, 0.6, "yaw0:45"), "machine": "Xeon, 2 cores, AVX512, bfloat16"}]
+    run_grid.report(tmp_path, rows)
+    md = (tmp_path / "grid.md").read_text()
+    assert f"machines: {here} (2 rows); not recorded (1 row)." in md.split("## Generalization")[0]
+    assert "Machines: Xeon, 2 cores, AVX512, bfloat16 (1 row)." in md.split("## Generalization")[1]
+
+
 def test_report_leaves_out_empty_columns(tmp_path):
     rows = [row("reach_target", "hep", 10, 0.8), row("pick_lift", "hep", 10, 0.6), row("reach_target", "hep", 1, 0.1)]
     run_grid.report(tmp_path, rows)
