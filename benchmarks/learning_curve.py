@@ -41,6 +41,7 @@ from pathlib import Path
 
 from lerobot_hep.commands import eval_command, resume_command, run_stage, train_command
 from lerobot_hep.envs.suites import suite_of
+from lerobot_hep.policy.configuration_hep import cpu_has_native_bfloat16
 from run_grid import (
     EVAL_BATCH_SIZE,
     EVAL_SEED0,
@@ -151,6 +152,11 @@ def main(argv: list[str] | None = None) -> None:
         suite_of(args.task)
     except ValueError as e:
         raise SystemExit(str(e)) from None
+    if "--policy.use_amp=true" in (a.lower() for a in args.train_arg) and not cpu_has_native_bfloat16():
+        # HEPConfig falls back to float32 here, but a --rev from before that check would autocast anyway
+        raise SystemExit("--policy.use_amp=true: this CPU has no bfloat16 arithmetic (neither AMX nor AVX512-BF16), "
+                         "where autocast trains many times slower than float32 (35-40 s against 1.4 s per step on "
+                         "a 2-core AVX2 CPU); run this row where the CPU has it, or without the flag")
     variants = {"": ()}
     for spec in args.eval_variant:
         name, flags = parse_variant(spec)

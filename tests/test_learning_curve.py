@@ -45,6 +45,13 @@ def test_bad_arguments_are_refused_before_anything_runs(tmp_path, argv, message)
     assert not (tmp_path / "data").exists() and not (tmp_path / "runs").exists()
 
 
+def test_a_bfloat16_row_is_refused_where_the_cpu_would_emulate_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(learning_curve, "cpu_has_native_bfloat16", lambda: False)
+    with pytest.raises(SystemExit, match="no bfloat16 arithmetic"):
+        learning_curve.main(["--label", "hep_amp", "--train-arg=--policy.use_amp=true", "--out", str(tmp_path)])
+    assert not (tmp_path / "data").exists() and not (tmp_path / "runs").exists()
+
+
 def test_curves_plot(tmp_path):
     from lerobot_hep.viz.plots import plot_learning_curves
 
