@@ -18,7 +18,8 @@ Before training it prints (and writes as the first row) the label statistics of 
 labels fall outside the workspace box (clamped onto the grid border), and how often two frames of one episode with
 near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
 one voxel apart (the ambiguity of closed-loop labels at a gripper change or a pause) and how many of those pairs the
-high level's optional state inputs tell apart (``of_them_told_apart_by_the_gripper_input``, ``..._motion_input``), and
+high level's optional state inputs tell apart (``of_them_told_apart_by_the_gripper_input``, ``..._motion_input``),
+how many labels ``keypose_arrival_radius`` moved past a keyframe reached (``labels_moved_by_the_arrival_radius``), and
 the fewest and most keyframes the rule finds in one episode (a spread: demos of one task segmented differently, e.g. a
 slow-down that falls just under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause
 thresholds at which every episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``, each
@@ -83,7 +84,7 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
     """Clamped keypose labels and closed-loop label ambiguity between near-identical clouds of one episode."""
     c, table = policy.config, policy._keyframe_table()
     lo, hi = torch.tensor(c.workspace_min), torch.tensor(c.workspace_max)
-    n = len(table.next_keyframe)
+    n = len(table.keypose_keyframe)
     keyposes = table.keypose(torch.arange(n))
     outside = ~((keyposes >= lo) & (keyposes < hi)).all(-1)
     per_axis = {ax: int(((keyposes[:, i] < lo[i]) | (keyposes[:, i] >= hi[i])).sum()) for i, ax in enumerate("xyz")}
@@ -132,6 +133,8 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         "still_tolerances_with_one_count": table.still_tolerances_with_one_count,
         "labels_outside_box": int(outside.sum()),
         "labels_outside_box_per_axis": per_axis,
+        # frames whose label keypose_arrival_radius moved past a keyframe the arm is already that close to
+        "labels_moved_by_the_arrival_radius": int((table.keypose_keyframe != table.next_keyframe).sum()),
         "near_identical_pairs": pairs,
         "near_identical_pairs_with_labels_over_one_voxel_apart": ambiguous,
         # of those, the pairs whose keypose_gripper_input / keypose_motion_input channels differ: told apart by them
@@ -150,12 +153,12 @@ def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, res
     by_label: dict[str, list[int]] = {}
     targets_of: dict[int, torch.Tensor] = {}  # episode start -> its keyframe targets (frame indices), found once
     for i, p in zip(index.tolist(), predicted, strict=True):
-        label = table.next_keyframe[i]
+        label = table.keypose_keyframe[i]
         if (table.actions[label, :3] - p).norm() <= resolution:
             continue
         start, end = int(table.episode_start[i]), int(table.episode_end[i])
         if start not in targets_of:
-            targets_of[start] = torch.unique(table.next_keyframe[start : end + 1])
+            targets_of[start] = torch.unique(table.keypose_keyframe[start : end + 1])
         targets = targets_of[start]
         distance = (table.actions[targets, :3] - p).norm(dim=-1)
         nearest = targets[distance.argmin()]  # the nearest target decides, if it is within a voxel
@@ -187,7 +190,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
             actions, _ = planner.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
     keypose_err = torch.cat(keypose_err)
-    row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),
+    row = {"frames": len(table.keypose_keyframe), "keypose_error_m": float(keypose_err.mean()),
            "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
            "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean()),
            **keyframe_confusions(table, torch.cat(indices), torch.cat(predicted), c.keypose_resolution)}

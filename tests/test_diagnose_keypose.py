@@ -41,6 +41,11 @@ def test_label_statistics_find_the_ambiguous_closed_loop_labels(dataset):
     assert stats["distinct_keyframes_per_episode_range"] == [3, 3]
     assert stats["still_tolerances_with_one_count"][2e-3] == 3  # consistent at the rule's own threshold, which stays
     assert stats["still_tolerance_used"] == 2e-3 and stats["max_gap_used"] == 0
+    assert stats["labels_moved_by_the_arrival_radius"] == 0  # off in the preset
+    policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
+                                                                          "keypose_arrival_radius": 0.0125})
+    moved = diagnose.label_statistics(policy, ds, iou_threshold=0.9)["labels_moved_by_the_arrival_radius"]
+    assert 0 < moved < stats["frames"]  # --set reaches the table: the steps braking into a keyframe move on
 
 
 def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
@@ -92,8 +97,8 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
 def test_keyframe_confusions_tell_earlier_and_later_keyframes_from_elsewhere(dataset):
     policy, _, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128})
     table, resolution = policy._keyframe_table(), policy.config.keypose_resolution
-    frames = torch.arange(len(table.next_keyframe))
-    label = table.next_keyframe
+    frames = torch.arange(len(table.keypose_keyframe))
+    label = table.keypose_keyframe
     first = label[table.episode_start]  # each frame's episode's first keyframe target
     last = label[table.episode_end]
     position = lambda frame: table.actions[frame, :3]  # noqa: E731

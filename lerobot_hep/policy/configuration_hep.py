@@ -7,13 +7,13 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, the keypose head's training (``keypose_logit_scale``,
-``keypose_target_sigma``, ``keypose_gripper_input``, ``keypose_motion_input``; ``benchmarks/diagnose_keypose.py``
-measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's), training-time scene augmentation
-(``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py`` measured both) and noise on the
-keypose the low level trains around (``low_level_keypose_noise``, off: ``benchmarks/results/diagnose/README.md`` has
-the row that tried it). The defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for
-CPUs, tests and the quickstart, trained under bfloat16 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16
-arithmetic.
+``keypose_target_sigma``, ``keypose_gripper_input``, ``keypose_motion_input``, ``keypose_arrival_radius``;
+``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
+training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
+measured both) and noise on the keypose the low level trains around (``low_level_keypose_noise``, off:
+``benchmarks/results/diagnose/README.md`` has the row that tried it). The defaults are GPU settings;
+``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart, trained under bfloat16
+autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic.
 """
 
 from __future__ import annotations
@@ -125,6 +125,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
     keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
     keypose_motion_input: bool = False  # the state history's per-step motion as invariant per-point inputs of it too
+    keypose_arrival_radius: float = 0.0  # closed loop: a keyframe this near the arm (m) counts as reached
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
@@ -226,6 +227,12 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
         if self.keypose_motion_input and self.n_state_history < 2:
             raise ValueError("keypose_motion_input needs a state history to move in: n_state_history >= 2, "
                              f"got {self.n_state_history}")
+        if self.keypose_arrival_radius < 0:
+            raise ValueError(f"keypose_arrival_radius must be >= 0 (0: the next keyframe labels until its step), "
+                             f"got {self.keypose_arrival_radius}")
+        if self.keypose_arrival_radius > 0 and self.control_mode == "open_loop":
+            raise ValueError("keypose_arrival_radius applies to closed loop only: an open-loop segment ends at the "
+                             "next keyframe, so its keypose must be that keyframe's")
         if self.low_level_keypose_noise < 0:
             raise ValueError(f"low_level_keypose_noise must be >= 0 (0: the exact keypose), "
                              f"got {self.low_level_keypose_noise}")
@@ -292,6 +299,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             "label_resolution": self.keypose_resolution,
             "make_consistent": self.keyframe_make_consistent,
             "fallback_max_gap": self.keyframe_fallback_max_gap,
+            "arrival_radius": self.keypose_arrival_radius,
         }
 
     # --- LeRobot contract --------------------------------------------------------------------------------------------
