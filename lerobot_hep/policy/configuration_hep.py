@@ -125,7 +125,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
     keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
     keypose_motion_input: bool = False  # the state history's per-step motion as invariant per-point inputs of it too
-    keypose_arrival_radius: float = 0.0  # closed loop: a keyframe this near the arm (m) counts as reached
+    keypose_arrival_radius: float = 0.0  # closed loop: a keyframe this near the arm (m) is reached (next one in view)
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
@@ -300,6 +300,8 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             "make_consistent": self.keyframe_make_consistent,
             "fallback_max_gap": self.keyframe_fallback_max_gap,
             "arrival_radius": self.keypose_arrival_radius,
+            # the label moves on only where the low level still sees the gripper: the ball inside its local cube
+            "view_radius": self.local_window / 2 if self.use_frame_transfer else float("inf"),
         }
 
     # --- LeRobot contract --------------------------------------------------------------------------------------------

@@ -145,9 +145,12 @@ def next_keyframe_per_step(keyframes: list[int], length: int) -> np.ndarray:
 
 def keypose_keyframe_per_step(
     keyframes: list[int], positions: np.ndarray, action_positions: np.ndarray, arrival_radius: float,
+    view_radius: float = np.inf,
 ) -> np.ndarray:
     """``(T,)`` index of the keyframe whose keypose labels each step in closed loop: the next keyframe
-    (:func:`next_keyframe_per_step`), passed over while the arm is within ``arrival_radius`` metres of its keypose.
+    (:func:`next_keyframe_per_step`), passed over while the arm is within ``arrival_radius`` metres of its keypose
+    and no further than ``view_radius`` from the following one's (where Frame Transfer still shows the low level
+    the gripper: half the edge of its local window).
 
     Around a keyframe the arm slows to rest, so the clouds of the last steps before it and of the first steps at it
     look alike, while the plain next-keyframe label flips between them from this keyframe to the one after. Counting
@@ -162,7 +165,9 @@ def keypose_keyframe_per_step(
         return label
     following = dict(zip(keyframes[:-1], keyframes[1:], strict=True))  # the last keyframe labels to the end
     for t in range(len(positions)):
-        while label[t] in following and np.linalg.norm(positions[t] - action_positions[label[t]]) <= arrival_radius:
+        while (label[t] in following
+               and np.linalg.norm(positions[t] - action_positions[label[t]]) <= arrival_radius
+               and np.linalg.norm(positions[t] - action_positions[following[label[t]]]) <= view_radius):
             label[t] = following[label[t]]
     return label
 
@@ -200,13 +205,13 @@ class KeyframeTable:
     (:func:`still_tolerance_with_subgoals`) or, where there is none, adds a keyframe every ``fallback_max_gap`` steps
     (``rule`` then holds the rule used); where the counts still differ, a warning names the thresholds at which they
     would agree (:func:`consistent_still_tolerances`). ``arrival_radius`` (metres) moves a frame's keypose label past
-    the keyframes the arm is already that close to (:func:`keypose_keyframe_per_step`; closed loop only: an
-    open-loop segment still ends at the next keyframe).
+    the keyframes the arm is already that close to, where it stays within ``view_radius`` of the next one
+    (:func:`keypose_keyframe_per_step`; closed loop only: an open-loop segment still ends at the next keyframe).
     """
 
     def __init__(self, states: Tensor, actions: Tensor, episode_index: Tensor, rule: KeyframeRule, cache_dir=None,
                  label_resolution: float = 0.0, make_consistent: bool = False, fallback_max_gap: int = 0,
-                 arrival_radius: float = 0.0):
+                 arrival_radius: float = 0.0, view_radius: float = np.inf):
         if len(episode_index) and not bool((episode_index[1:] >= episode_index[:-1]).all()):
             raise ValueError("dataset frames must be stored episode by episode (global index order)")
         _, lengths = torch.unique_consecutive(episode_index, return_counts=True)
@@ -259,7 +264,7 @@ class KeyframeTable:
         self.keypose_keyframe = self.next_keyframe if arrival_radius <= 0 else torch.cat(
             [
                 torch.from_numpy(keypose_keyframe_per_step(kf, positions, self.actions[s : s + n, :3].numpy(),
-                                                           arrival_radius)) + s
+                                                           arrival_radius, view_radius)) + s
                 for kf, s, n, (positions, _) in zip(self.keyframes, starts, lengths, self.episodes(), strict=True)
             ]
         )
@@ -310,6 +315,7 @@ class KeyframeTable:
     def from_dataset_root(
         cls, root, rule: KeyframeRule = KeyframeRule(), label_resolution: float = 0.0,
         make_consistent: bool = False, fallback_max_gap: int = 0, arrival_radius: float = 0.0,
+        view_radius: float = np.inf,
     ) -> KeyframeTable:
         """Read the low-dimensional columns of a LeRobot v3 dataset (never its point clouds or videos)."""
         import pyarrow.parquet as pq
@@ -326,7 +332,7 @@ class KeyframeTable:
             raise ValueError(f"{root}: frame indices are not contiguous from 0")
         column = lambda name: torch.as_tensor(np.stack(table.column(name).to_numpy(zero_copy_only=False)))[order]  # noqa: E731
         return cls(column(OBS_STATE), column(ACTION), column("episode_index"), rule, root / "hep_keyframes",
-                   label_resolution, make_consistent, fallback_max_gap, arrival_radius)
+                   label_resolution, make_consistent, fallback_max_gap, arrival_radius, view_radius)
 
     def _frames(self, index: Tensor, offsets: Tensor) -> Tensor:
         """``(B, L)`` frame indices ``index + offsets``, clamped to each frame's episode (edge padding)."""

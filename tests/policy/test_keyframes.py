@@ -85,6 +85,12 @@ def test_an_arrival_radius_labels_the_steps_near_a_keyframe_with_the_one_after()
     assert keypose_keyframe_per_step(keyframes, pos, pos, 0.015).tolist() == expected
     # a radius that holds two keyframes passes over both (11 and 20 are 5.1 cm apart: from step 10 the arm rests at 11)
     assert keypose_keyframe_per_step(keyframes, pos, pos, 0.06)[10:15].tolist() == [25] * 5
+    # a keyframe is passed over only where the arm is within view_radius of the next keypose: from 5.2 cm (step 9)
+    # and 5.1 cm (at rest, steps 10-14) of keyframe 20's, but 6 cm and more (steps 18-19) of the last one's
+    assert keypose_keyframe_per_step(keyframes, pos, pos, 0.015, view_radius=0.055).tolist() == \
+        [11] * 9 + [20] * 11 + [25] * 6
+    assert np.array_equal(keypose_keyframe_per_step(keyframes, pos, pos, 0.015, view_radius=0.03),
+                          next_keyframe_per_step(keyframes, 26))
     # only distances to the keyposes count: a rotation about z and a shift of the episode keep every label
     c, s = np.cos(0.7), np.sin(0.7)
     moved = pos @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + [0.3, -0.2, 0.1]
@@ -102,7 +108,8 @@ def test_the_table_moves_keypose_labels_only_and_the_config_keeps_the_radius_to_
     # an open-loop segment still ends at the next keyframe
     assert torch.equal(table.next_keyframe, plain.next_keyframe)
     assert torch.equal(table.open_loop_actions(index, 6), plain.open_loop_actions(index, 6))
-    assert HEPConfig(keypose_arrival_radius=0.0125).keyframe_table_options["arrival_radius"] == 0.0125
+    options = HEPConfig(keypose_arrival_radius=0.0125, local_window=0.24).keyframe_table_options
+    assert options["arrival_radius"] == 0.0125 and options["view_radius"] == 0.12  # the ball in the local window
     with pytest.raises(ValueError, match="keypose_arrival_radius must be >= 0"):
         HEPConfig(keypose_arrival_radius=-0.01)
     with pytest.raises(ValueError, match="closed loop only"):
