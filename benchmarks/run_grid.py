@@ -38,6 +38,7 @@ committed rows).
 from __future__ import annotations
 
 import argparse
+import fcntl
 import functools
 import json
 import os
@@ -120,18 +121,24 @@ def train_range(yaw_range: str | None, region: str | None) -> str:
 
 
 def demos_dataset(out: Path, task: str, demos: int, yaw_range: str | None = None, region: str | None = None) -> Path:
-    """Generate (once) ``demos`` expert episodes of ``task``; a ``.done`` marker makes the cache crash-safe."""
+    """Generate (once) ``demos`` expert episodes of ``task``; a ``.done`` marker makes the cache crash-safe.
+
+    A second runner asking for the same demos while the first generates them waits for it (an advisory lock, which
+    the kernel releases if the first dies) and then reads its dataset, instead of failing on the generator's lock.
+    """
     setting = train_range(yaw_range, region)
     name = f"{task}_{demos}" + ("" if setting == "full" else f"_{setting}")
     data, marker = out / "data" / name, out / "data" / f"{name}.done"
-    if not marker.exists():
-        shutil.rmtree(data, ignore_errors=True)
-        data.parent.mkdir(parents=True, exist_ok=True)
-        restrict = ([f"--object-yaw-range={yaw_range}"] if yaw_range else []) + \
-            ([f"--spawn-region={region}"] if region else [])
-        run_stage(generate_command(task, demos, data, suite=suite_of(task).name, extra=restrict),
-                  out / "data" / f"{name}.log")
-        marker.touch()
+    data.parent.mkdir(parents=True, exist_ok=True)
+    with open(out / "data" / f"{name}.wait", "a") as wait:
+        fcntl.flock(wait, fcntl.LOCK_EX)
+        if not marker.exists():
+            shutil.rmtree(data, ignore_errors=True)
+            restrict = ([f"--object-yaw-range={yaw_range}"] if yaw_range else []) + \
+                ([f"--spawn-region={region}"] if region else [])
+            run_stage(generate_command(task, demos, data, suite=suite_of(task).name, extra=restrict),
+                      out / "data" / f"{name}.log")
+            marker.touch()
     return data
 
 

@@ -198,3 +198,28 @@ def test_rows_run_this_checkout_or_a_worktree_first_on_the_path(tmp_path):
     assert run_grid.checkout(tmp_path, None) == (run_grid.REPO, None)  # rev read per row, as the row starts
     path = run_grid.tree_env(tmp_path)["PYTHONPATH"].split(os.pathsep)
     assert path[0] == str(tmp_path)
+
+
+def test_concurrent_runners_generate_the_demos_once(tmp_path, monkeypatch):
+    """Two runners asking for the same demos at once: the second waits for the first's generation and reuses it."""
+    import threading
+    import time
+
+    calls = []
+
+    def generate(cmd, log):  # stands in for the generator subprocess: slow, and writes the dataset root
+        calls.append(cmd)
+        time.sleep(0.5)
+        Path(cmd[cmd.index("--root") + 1]).mkdir(parents=True)
+
+    monkeypatch.setattr(run_grid, "run_stage", generate)
+    roots = []
+    runners = [threading.Thread(target=lambda: roots.append(run_grid.demos_dataset(tmp_path, "pick_lift", 3)))
+               for _ in range(2)]
+    for t in runners:
+        t.start()
+    for t in runners:
+        t.join()
+    assert len(calls) == 1
+    assert roots == [tmp_path / "data" / "pick_lift_3"] * 2 and roots[0].is_dir()
+    assert (tmp_path / "data" / "pick_lift_3.done").exists()
