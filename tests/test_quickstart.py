@@ -14,7 +14,7 @@ def test_quickstart_runs_every_stage_and_resumes(tmp_path):
     out = tmp_path / "qs"
     cmd = [sys.executable, "-m", "lerobot_hep.quickstart", "--task", "reach_target", "--episodes", "2", "--steps", "4",
            "--eval-episodes", "1", "--eval-batch-size", "1", "--output", str(out)]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "2"}
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     match = re.search(r"success rate: ([\d.]+)% \((\d+)/(\d+)\)", proc.stdout)

@@ -75,7 +75,7 @@ def test_lerobot_train_and_eval_hep_metaworld_preset(dataset, tmp_path, small_im
     then ``lerobot-eval --env.type=hep_metaworld`` of the checkpoint (a 4-step episode)."""
     train = Path(sys.executable).with_name("lerobot-train")
     out = tmp_path / "run"
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "2"}
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.run(
         [str(train), f"--config_path={REPO / 'configs' / 'hep_metaworld_cpu.json'}",
          "--dataset.repo_id=local/hep_metaworld_reach-v3", f"--dataset.root={dataset}", f"--output_dir={out}",

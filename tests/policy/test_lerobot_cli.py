@@ -16,7 +16,7 @@ LEROBOT_TRAIN = Path(sys.executable).with_name("lerobot-train")
 
 
 def train(*args):
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "2"}
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.run([str(LEROBOT_TRAIN), *args], capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return proc.stdout + proc.stderr

@@ -1,5 +1,6 @@
 """lerobot-record with the sim ur5e + sim SpaceMouse, fault runs, and the point-cloud conversion."""
 
+import os
 import subprocess
 import sys
 
@@ -10,6 +11,9 @@ import torch
 # lerobot-record with the plugin imported first (works before and after lerobot_hep/__init__.py imports .real)
 LAUNCH = [sys.executable, "-c", "import sys, lerobot_hep.real; from lerobot.scripts.lerobot_record import main; "
           "sys.argv[0] = 'lerobot-record'; main()"]
+# what the recorder gets of the environment; its thread count follows the suite's (scripts/test.sh)
+SUBPROCESS_ENV = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl",
+                  "PATH": "/usr/bin:/bin"}
 
 
 def record(root, *extra, episodes=2, timeout=180):
@@ -20,7 +24,7 @@ def record(root, *extra, episodes=2, timeout=180):
             f"--dataset.num_episodes={episodes}", "--dataset.episode_time_s=1.2", "--dataset.reset_time_s=0",
             "--dataset.single_task=sweep the workspace", "--dataset.push_to_hub=false", "--play_sounds=false",
             *extra]
-    env = {"OMP_NUM_THREADS": "2", "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "PATH": "/usr/bin:/bin"}
+    env = SUBPROCESS_ENV
     return subprocess.run(LAUNCH + args, capture_output=True, text=True, timeout=timeout, env=env)
 
 
@@ -132,7 +136,7 @@ def test_train_two_steps_and_roll_out(recorded, tmp_path):
     cfg = tmp_path / "hep_tiny.json"
     cfg.write_text(json.dumps({"policy": {"type": "hep", "push_to_hub": False,
                                           **{k: list(v) if isinstance(v, tuple) else v for k, v in SMALL.items()}}}))
-    env = {"OMP_NUM_THREADS": "2", "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "PATH": "/usr/bin:/bin"}
+    env = SUBPROCESS_ENV
     train = subprocess.run([str(Path(sys.executable).with_name("lerobot-train")), f"--config_path={cfg}",
                             "--dataset.repo_id=local/ur5e_hep", f"--dataset.root={tmp_path / 'hep'}",
                             f"--output_dir={tmp_path / 'run'}", "--steps=2", "--wandb.enable=false",

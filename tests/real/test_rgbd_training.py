@@ -67,7 +67,7 @@ def test_on_the_fly_clouds_equal_the_converters(recording, tmp_path):
         return config
 
     compared = 0
-    for dataset, batch in lerobot_train_batches(root, batch_size=5):
+    for dataset, batch in lerobot_train_batches(root, batch_size=2):
         if compared == 0:
             config = inferred_config(dataset.meta.features, point_cloud_calibration_path=str(calibration))
             assert config.input_features == inferred_config(converted.meta.features).input_features
@@ -77,7 +77,8 @@ def test_on_the_fly_clouds_equal_the_converters(recording, tmp_path):
         assert clouds.shape == reference.shape == (len(batch["index"]), N, 6)
         torch.testing.assert_close(clouds, reference, rtol=0, atol=0)  # bit for bit: same points, same order
         compared += len(batch["index"])
-    assert compared == converted.meta.total_frames >= 6  # 1.2 s at 10 fps, fewer frames on a loaded machine
+    # two batches at least: 1.2 s at 10 fps records 12 frames, a loaded machine fewer (5 seen with 4 busy processes)
+    assert compared == converted.meta.total_frames >= 3
     assert float(reference[..., :3].std(1).min()) > 0.05  # real scene clouds, not a degenerate case
 
 
@@ -94,7 +95,7 @@ def test_lerobot_train_two_steps_from_the_recording(recording, tmp_path):
     config = tmp_path / "hep_tiny.json"
     policy = {k: list(v) if isinstance(v, tuple) else v for k, v in {**SMALL, "num_points": N}.items()}
     config.write_text(json.dumps({"policy": {"type": "hep", "push_to_hub": False, **policy}}))
-    env = {**os.environ, "OMP_NUM_THREADS": "2", "HF_HUB_OFFLINE": "1"}
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     train = subprocess.run([str(Path(sys.executable).with_name("lerobot-train")), f"--config_path={config}",
                             f"--dataset.repo_id={REPO_ID}", f"--dataset.root={root}",
                             f"--policy.point_cloud_calibration_path={calibration}", f"--output_dir={tmp_path / 'run'}",
