@@ -16,12 +16,13 @@ SUBPROCESS_ENV = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "HF
                   "PATH": "/usr/bin:/bin"}
 
 
-def record(root, *extra, episodes=2, timeout=180):
+def record(root, *extra, episodes=2, episode_time_s=1.2, timeout=180):
     args = ["--robot.type=ur5e", "--robot.backend=sim", f"--robot.calibration_dir={root.parent / 'cal'}",
             "--robot.sim_image_height=48", "--robot.sim_image_width=64",
             "--teleop.type=spacemouse", "--teleop.backend=sim", f"--teleop.calibration_dir={root.parent / 'cal'}",
             "--dataset.repo_id=local/ur5e_sim", f"--dataset.root={root}", "--dataset.fps=10",
-            f"--dataset.num_episodes={episodes}", "--dataset.episode_time_s=1.2", "--dataset.reset_time_s=0",
+            f"--dataset.num_episodes={episodes}", f"--dataset.episode_time_s={episode_time_s}",
+            "--dataset.reset_time_s=0",
             "--dataset.single_task=sweep the workspace", "--dataset.push_to_hub=false", "--play_sounds=false",
             *extra]
     env = SUBPROCESS_ENV

@@ -19,14 +19,14 @@ N = 256
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
-    """One recorded sim episode (3 cameras 48 x 64, up to 12 frames) and the scene's exact calibration file."""
+    """One recorded sim episode (3 cameras 48 x 64, up to 30 frames) and the scene's exact calibration file."""
     from lerobot_hep.real.calibration import save_calibration
     from lerobot_hep.real.config_ur5e import UR5eConfig
     from lerobot_hep.real.sim_backends import ground_truth_calibration
     from lerobot_hep.real.ur5e import UR5e
 
     base = tmp_path_factory.mktemp("rgbd")
-    proc = record(base / "ds", episodes=1)
+    proc = record(base / "ds", episodes=1, episode_time_s=3)  # real time: a busy machine records fewer frames
     assert proc.returncode == 0, proc.stderr[-3000:]
     robot = UR5e(UR5eConfig(backend="sim", calibration_dir=base, sim_image_height=48, sim_image_width=64))
     with robot:
@@ -77,7 +77,7 @@ def test_on_the_fly_clouds_equal_the_converters(recording, tmp_path):
         assert clouds.shape == reference.shape == (len(batch["index"]), N, 6)
         torch.testing.assert_close(clouds, reference, rtol=0, atol=0)  # bit for bit: same points, same order
         compared += len(batch["index"])
-    # two batches at least: 1.2 s at 10 fps records 12 frames, a loaded machine fewer (5 seen with 4 busy processes)
+    # two batches at least: 3 s at 10 fps records 30 frames; 1.2 s gave 1 with five processes on two cores
     assert compared == converted.meta.total_frames >= 3
     assert float(reference[..., :3].std(1).min()) > 0.05  # real scene clouds, not a degenerate case
 
