@@ -25,8 +25,7 @@ def record(root, *extra, episodes=2, episode_time_s=1.2, timeout=180):
             "--dataset.reset_time_s=0",
             "--dataset.single_task=sweep the workspace", "--dataset.push_to_hub=false", "--play_sounds=false",
             *extra]
-    env = SUBPROCESS_ENV
-    return subprocess.run(LAUNCH + args, capture_output=True, text=True, timeout=timeout, env=env)
+    return subprocess.run(LAUNCH + args, capture_output=True, text=True, timeout=timeout, env=SUBPROCESS_ENV)
 
 
 def load(root):
