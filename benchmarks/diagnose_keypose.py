@@ -18,7 +18,8 @@ Before training it prints (and writes as the first row) the label statistics of 
 labels fall outside the workspace box (clamped onto the grid border), and how often two frames of one episode with
 near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
 one voxel apart (the ambiguity of closed-loop labels at a gripper change or a pause) and how many of those pairs the
-high level's optional state inputs tell apart (``of_them_told_apart_by_the_gripper_input``, ``..._motion_input``),
+high level's optional state inputs tell apart (``of_them_told_apart_by_the_gripper_input``, ``..._motion_input``,
+``..._phase_input``),
 how many labels ``keypose_arrival_radius`` moved past a keyframe reached (``labels_moved_by_the_arrival_radius``), and
 the fewest and most keyframes the rule finds in one episode (a spread: demos of one task segmented differently, e.g. a
 slow-down that falls just under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause
@@ -101,6 +102,7 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
     states = policy.dataset_state_history(torch.arange(n))
     inputs = {name: state_channels(states, c.layout, gripper=name == "gripper", motion=name == "motion",
                                    motion_unit=c.keyframe_still_tolerance) for name in ("gripper", "motion")}
+    inputs["phase"] = policy.dataset_phase(torch.arange(n)).unsqueeze(-1).float()
     pairs = ambiguous = 0
     told_apart = dict.fromkeys(inputs, 0)
     episodes = torch.unique(table.episode_start)
@@ -137,7 +139,7 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         "labels_moved_by_the_arrival_radius": int((table.keypose_keyframe != table.next_keyframe).sum()),
         "near_identical_pairs": pairs,
         "near_identical_pairs_with_labels_over_one_voxel_apart": ambiguous,
-        # of those, the pairs whose keypose_gripper_input / keypose_motion_input channels differ: told apart by them
+        # of those, the pairs whose keypose_gripper_input / _motion_input / _phase_input channels differ
         **{f"of_them_told_apart_by_the_{name}_input": count for name, count in told_apart.items()},
         "iou_threshold": iou_threshold,
     }
@@ -184,7 +186,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         target = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps, :3]
         truth = table.keypose(index)
         indices.append(index)
-        predicted.append(policy.predict_keypose({**obs, OBS_STATE: states}))
+        predicted.append(planner.keypose(planner.keypose_logits(obs[OBS_POINT_CLOUD], states, phase(policy, index))))
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):
             actions, _ = planner.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
@@ -242,12 +244,18 @@ def judge_checkpoint(args, overrides: dict) -> None:
     args.out.write_text(json.dumps(row) + "\n")
 
 
+def phase(policy: HEPPolicy, index: torch.Tensor) -> torch.Tensor | None:
+    """The events the dataset's frames ``index`` have passed, where the high level reads them (keypose_phase_input)."""
+    return policy.dataset_phase(index) if policy.config.keypose_phase_input else None
+
+
 def training_loss(policy: HEPPolicy, batch: dict, high_only: bool) -> tuple[torch.Tensor, dict]:
     """The loss a training step backpropagates and its logged parts: the policy's, or the high level's alone."""
     if not high_only:
         return policy.forward(batch)
-    keypose, states = policy._keyframe_table().keypose(batch["index"]), policy.dataset_state_history(batch["index"])
-    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, states)
+    index = batch["index"]
+    keypose, states = policy._keyframe_table().keypose(index), policy.dataset_state_history(index)
+    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, states, phase(policy, index))
     return loss, {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
 
 
@@ -304,8 +312,9 @@ def main(argv: list[str] | None = None) -> None:
             step += 1
             if step % args.every == 0 or step == 1:
                 with torch.no_grad():
-                    history = {**batch, OBS_STATE: policy.dataset_state_history(batch["index"])}
-                    logits = policy._keypose_logits(history).flatten(1)
+                    index = batch["index"]
+                    logits = policy.planner.keypose_logits(batch[OBS_POINT_CLOUD], policy.dataset_state_history(index),
+                                                         phase(policy, index)).flatten(1)
                 margin = float((logits.max(1).values - logits.median(1).values).mean())
                 row = {"step": step, "wall_s": round(time.time() - start, 1),
                        "lr": [g["lr"] for g in optimizer.param_groups], **parts, "logit_margin": margin,

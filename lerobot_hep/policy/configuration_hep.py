@@ -7,7 +7,8 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, the keypose head's training (``keypose_logit_scale``,
-``keypose_target_sigma``, ``keypose_gripper_input``, ``keypose_motion_input``, ``keypose_arrival_radius``;
+``keypose_target_sigma``, ``keypose_gripper_input``, ``keypose_motion_input``, ``keypose_phase_input``,
+``keypose_arrival_radius``;
 ``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
 measured both) and noise on the keypose the low level trains around (``low_level_keypose_noise``, off:
@@ -125,6 +126,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
     keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
     keypose_motion_input: bool = False  # the state history's per-step motion as invariant per-point inputs of it too
+    keypose_phase_input: bool = False  # how many pauses and gripper changes the episode has passed, an input of it too
     keypose_arrival_radius: float = 0.0  # closed loop: a keyframe this near the arm (m) is reached (next one in view)
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
@@ -278,7 +280,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     @property
     def high_level_reads_state(self) -> bool:
         """Whether the high level takes the state history as well as the cloud (``keypose_*_input``)."""
-        return self.keypose_gripper_input or self.keypose_motion_input
+        return self.keypose_gripper_input or self.keypose_motion_input or self.keypose_phase_input
 
     @property
     def keyframe_rule(self) -> KeyframeRule:

@@ -8,7 +8,9 @@ for each step of the history the horizontal length and the vertical component of
 are invariant under translations and rotations about z. They enter the stacked-voxel encoder as extra per-point
 scalars, beside the colour, so its T(3) x C_N equivariance is untouched. Both are off by default: on held-out demos
 the motion removes the confusion, but in closed loop a high level that reads it follows the arm's own motion
-(docs/design.md, "What the high level reads besides the cloud", has the rows).
+(docs/design.md, "What the high level reads besides the cloud", has the rows). A third, :func:`keyframes_passed`,
+counts the pauses and gripper changes of the whole episode so far: how far through the task the arm is, which a
+momentary motion cannot flip.
 """
 
 from __future__ import annotations
@@ -43,3 +45,30 @@ def state_channels(states: Tensor, layout: PoseLayout, gripper: bool, motion: bo
         vertical = step[..., 2]
         channels += [torch.log1p(step[..., :2].norm(dim=-1)), torch.sign(vertical) * torch.log1p(vertical.abs())]
     return torch.cat(channels, dim=-1) if channels else states.new_zeros(states.shape[0], 0)
+
+
+def keyframes_passed(states: Tensor, layout: PoseLayout, still_tolerance: float, min_gap: int) -> Tensor:
+    """``(B, T, D)`` normalized states of episodes from their first step -> ``(B, T)`` events passed by each step.
+
+    An event is one of the keyframe rule's two kinds of keyframe (keyframes.py) read from the states alone: a step
+    where the gripper reading crosses the middle of its range (0 after the preprocessor's min-max normalization), or
+    where the end effector comes to rest (speed below ``still_tolerance`` metres per step after a step at or above it,
+    more than ``min_gap`` steps after the last event). Step ``t``'s count uses states ``0..t`` only, so a rollout counts
+    its own steps exactly as training counts a demo's. Invariant under T(3) x SO(2) of the whole episode.
+    """
+    if states.dim() != 3 or states.shape[-1] != layout.dim:
+        raise ValueError(f"keyframes_passed needs episodes (B, T, {layout.dim}) of states, got {tuple(states.shape)}")
+    batch, steps = states.shape[:2]
+    closed = states[..., layout.gripper_index] > 0
+    speed = states.new_zeros(batch, steps)
+    speed[:, 1:] = (states[:, 1:, :3] - states[:, :-1, :3]).norm(dim=-1)
+    count = torch.zeros(batch, dtype=torch.long, device=states.device)
+    last = torch.full_like(count, -min_gap - 1)
+    passed = torch.zeros(batch, steps, dtype=torch.long, device=states.device)
+    for t in range(1, steps):
+        paused = (speed[:, t] < still_tolerance) & (speed[:, t - 1] >= still_tolerance) & (t - last > min_gap)
+        event = (closed[:, t] != closed[:, t - 1]) | paused
+        count += event
+        last = torch.where(event, t, last)
+        passed[:, t] = count
+    return passed

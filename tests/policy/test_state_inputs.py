@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from lerobot_hep.policy.geometry import POSE10
-from lerobot_hep.policy.state_inputs import state_channel_count, state_channels
+from lerobot_hep.policy.state_inputs import keyframes_passed, state_channel_count, state_channels
 
 UNIT = 2e-3  # metres per step, the keyframe rule's at-rest speed
 
@@ -40,3 +40,22 @@ def test_state_channels_need_a_history_of_the_layouts_poses():
     with pytest.raises(ValueError, match=r"history \(B, T, 10\), got \(2, 10\)"):
         state_channels(torch.zeros(2, 10), POSE10, gripper=False, motion=True, motion_unit=UNIT)
     assert state_channels(torch.zeros(2, 3, 10), POSE10, gripper=False, motion=False, motion_unit=UNIT).shape == (2, 0)
+
+
+def test_keyframes_passed_counts_pauses_and_gripper_changes_step_by_step():
+    # 1 cm steps (x) and rests (.): a pause at 4; the rest at 7 is within keyframe_min_gap (4) of it and does not
+    # count; the gripper reading crosses the middle of its range at 9; the rest at 12 is too close to 9, that at 14 not
+    moving = [1, 1, 1, 0, 0, 1, 0, 0, 0, 1, 1, 0, 1, 0]
+    d = torch.tensor(moving, dtype=torch.float32)[:, None] * torch.tensor([0.006, 0.008, 0.0])
+    states = history(d, gripper=-1.0)
+    states[0, 9:, -1] = 1.0
+    moved = POSE10.rotate_z(states, 0.7)
+    moved[..., :3] += torch.tensor([0.3, -0.2, 0.05])
+    both = torch.cat([states, moved])
+    passed = keyframes_passed(both, POSE10, still_tolerance=UNIT, min_gap=4)
+    expected = torch.tensor([0, 0, 0, 0, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 3])
+    assert torch.equal(passed, expected.expand(2, -1))
+    # causal: a step's count depends on the states up to it only, as in a rollout
+    assert torch.equal(keyframes_passed(both[:, :8], POSE10, UNIT, 4), passed[:, :8])
+    with pytest.raises(ValueError, match=r"episodes \(B, T, 10\) of states, got \(15, 10\)"):
+        keyframes_passed(states[0], POSE10, UNIT, 4)
