@@ -146,7 +146,8 @@ class HEPPolicy(PreTrainedPolicy):
         """``(B, n_action_steps, D)`` absolute actions (normalized gripper) for the observation in ``batch``.
 
         Uses the state history collected by :meth:`select_action` when there is one, otherwise the batch's
-        ``observation.state`` (``(B, D)`` or ``(B, n_state_history, D)``). ``noise`` ``(B, horizon, D)`` fixes the
+        ``observation.state`` (``(B, D)`` or ``(B, n_state_history, D)``); the same for the events counted with
+        ``keypose_phase_input``, over every state since :meth:`reset`. ``noise`` ``(B, horizon, D)`` fixes the
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner

@@ -58,17 +58,16 @@ def keyframes_passed(states: Tensor, layout: PoseLayout, still_tolerance: float,
     """
     if states.dim() != 3 or states.shape[-1] != layout.dim:
         raise ValueError(f"keyframes_passed needs episodes (B, T, {layout.dim}) of states, got {tuple(states.shape)}")
-    batch, steps = states.shape[:2]
     closed = states[..., layout.gripper_index] > 0
-    speed = states.new_zeros(batch, steps)
-    speed[:, 1:] = (states[:, 1:, :3] - states[:, :-1, :3]).norm(dim=-1)
-    count = torch.zeros(batch, dtype=torch.long, device=states.device)
-    last = torch.full_like(count, -min_gap - 1)
-    passed = torch.zeros(batch, steps, dtype=torch.long, device=states.device)
-    for t in range(1, steps):
-        paused = (speed[:, t] < still_tolerance) & (speed[:, t - 1] >= still_tolerance) & (t - last > min_gap)
-        event = (closed[:, t] != closed[:, t - 1]) | paused
-        count += event
-        last = torch.where(event, t, last)
-        passed[:, t] = count
-    return passed
+    speed = (states[:, 1:, :3] - states[:, :-1, :3]).norm(dim=-1)  # speed[:, t - 1]: from step t - 1 to t
+    changed = closed[:, 1:] != closed[:, :-1]
+    rests = (speed[:, 1:] < still_tolerance) & (speed[:, :-1] >= still_tolerance)
+    events = torch.zeros_like(closed)
+    events[:, 1:] = changed
+    events[:, 2:] |= rests
+    # only the gap since the last event is sequential, and only steps that could be events need it
+    last = torch.full(closed.shape[:1], -min_gap - 1, dtype=torch.long, device=states.device)
+    for t in torch.nonzero(events.any(0)).flatten().tolist():
+        events[:, t] &= changed[:, t - 1] | (t - last > min_gap)
+        last = torch.where(events[:, t], t, last)
+    return events.long().cumsum(1)
