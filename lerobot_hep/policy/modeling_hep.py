@@ -90,6 +90,7 @@ class HEPPolicy(PreTrainedPolicy):
         self._episode_states: list[Tensor] = []  # every (B, D) state since the reset, with keypose_phase_input
         self._last_keypose_logits: Tensor | None = None
         self.last_keypose: Tensor | None = None  # (B, 3) t_high of the last planned chunk
+        self.last_phase: Tensor | None = None  # (B,) events it counted, with keypose_phase_input
 
     def use_keyframes_from(self, root: str | Path) -> None:
         """Train on the dataset at ``root`` (a LeRobot dataset root); lerobot-train sets this via ``dataset_meta``."""
@@ -151,10 +152,11 @@ class HEPPolicy(PreTrainedPolicy):
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
-        logits = planner.keypose_logits(cloud, states, self._phase(batch))
+        phase = self._phase(batch)
+        logits = planner.keypose_logits(cloud, states, phase)
         keypose = planner.keypose(logits)
         actions, _ = planner.generate(cloud, states, noise=noise, keypose=keypose)
-        self._last_keypose_logits, self.last_keypose = logits, keypose
+        self._last_keypose_logits, self.last_keypose, self.last_phase = logits, keypose, phase
         return actions[:, : self.config.n_action_steps]
 
     @torch.no_grad()

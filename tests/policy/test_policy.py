@@ -426,8 +426,9 @@ def test_select_action_counts_the_events_of_the_whole_episode():
     planned = policy.last_keypose_heatmap.flatten(1)
     torch.testing.assert_close(planned, heatmap(1))
     assert relative_error(planned, heatmap(0)) > 1e-3  # what the queue alone (all at rest) would have counted
+    assert torch.equal(policy.last_phase, torch.tensor([1]))
     policy.reset()
-    assert policy._episode_states == []
+    assert policy._episode_states == [] and policy.last_phase is None
 
 
 def test_motion_input_needs_a_state_history():
