@@ -152,7 +152,7 @@ class HEPPolicy(PreTrainedPolicy):
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
-        phase = self._phase(batch)
+        phase = self._phase(states)
         logits = planner.keypose_logits(cloud, states, phase)
         keypose = planner.keypose(logits)
         actions, _ = planner.generate(cloud, states, noise=noise, keypose=keypose)
@@ -190,7 +190,7 @@ class HEPPolicy(PreTrainedPolicy):
     # --- helpers -----------------------------------------------------------------------------------------------------
     def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
         states = self._states(batch) if self.config.high_level_reads_state else None
-        return self.planner.keypose_logits(batch[OBS_POINT_CLOUD], states, self._phase(batch))
+        return self.planner.keypose_logits(batch[OBS_POINT_CLOUD], states, self._phase(states))
 
     def _augment(self, cloud: Tensor, poses: list[Tensor], keypose: Tensor) -> tuple[Tensor, list[Tensor], Tensor]:
         """A random yaw about the workspace axis and sub-voxel shift per sample (augmentation.py); a sample whose
@@ -218,14 +218,14 @@ class HEPPolicy(PreTrainedPolicy):
             states = torch.cat([states[:, :1].expand(-1, n - states.shape[1], -1), states], dim=1)
         return states[:, -n:]
 
-    def _phase(self, batch: dict[str, Tensor]) -> Tensor | None:
+    def _phase(self, states: Tensor | None) -> Tensor | None:
         """``(B,)`` events the episode has passed (``keypose_phase_input``; else None): over every state
-        :meth:`select_action` has seen since :meth:`reset`, or, called without it, over the batch's own state history
-        as the whole episode (one state: an episode start, no events)."""
+        :meth:`select_action` has seen since :meth:`reset`, or, called without it, over ``states`` (:meth:`_states`
+        of the batch) as the whole episode (one state repeated: an episode start, no events)."""
         if not self.config.keypose_phase_input:
             return None
         c = self.config
-        episode = torch.stack(self._episode_states, dim=1) if self._episode_states else self._states(batch)
+        episode = torch.stack(self._episode_states, dim=1) if self._episode_states else states
         return keyframes_passed(episode, c.layout, c.keyframe_still_tolerance, c.keyframe_min_gap)[:, -1]
 
     def _keyframe_table(self) -> KeyframeTable:
