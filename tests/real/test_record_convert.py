@@ -106,9 +106,14 @@ def test_fault_mid_episode_keeps_saved_episodes(tmp_path, fault):
     expected = {"teleop": "TeleopDisconnectedError", "connection_lost": "ConnectionLostError",
                 "protective_stop": "ProtectiveStopError", "stale_camera": "StaleFrameError"}
     assert any(v in err for k, v in expected.items() if k in fault), err[-2000:]
+    # lerobot-record announces each episode by the count saved so far; the fault struck during the last one
+    # announced. How many frames an episode gets depends on the machine's load (it lasts episode_time_s of wall
+    # time), so the episodes are checked by index and the frames against the fault's step, not by length.
+    started = [int(line.rsplit(" ", 1)[1]) for line in err.splitlines() if "Recording episode" in line]
+    assert started and started == list(range(len(started))), err[-2000:]
     ds = load(root)  # the episode in progress is dropped, the complete ones before it are intact and readable
     lengths = list(ds.meta.episodes["length"])
-    assert 1 <= len(lengths) <= 2 and min(lengths) >= 4 and sum(lengths) < 18  # the fault came at step 17-18
+    assert ds.meta.total_episodes == started[-1] >= 1 and len(ds) == sum(lengths) <= 18  # fault at step 17-18
     states = np.stack([ds[i]["observation.state"].numpy() for i in range(len(ds))])
     assert np.isfinite(states).all()
     assert ds[len(ds) - 1]["observation.images.front"].shape == (3, 48, 64)
