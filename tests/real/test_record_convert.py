@@ -113,7 +113,10 @@ def test_fault_mid_episode_keeps_saved_episodes(tmp_path, fault):
     assert started and started == list(range(len(started))), err[-2000:]
     ds = load(root)  # the episode in progress is dropped, the complete ones before it are intact and readable
     lengths = list(ds.meta.episodes["length"])
-    assert ds.meta.total_episodes == started[-1] >= 1 and len(ds) == sum(lengths) <= 18  # fault at step 17-18
+    # no frame after the fault: it comes after 17 or 18 steps, a stale camera's once its last image, up to a step
+    # older than the freeze, is older than max_frame_age_s (0.2 s): at most three more steps at 10 fps
+    last_step = (18 if "teleop" in fault else 17) + (3 if "stale" in fault else 0)
+    assert ds.meta.total_episodes == started[-1] >= 1 and len(ds) == sum(lengths) <= last_step
     states = np.stack([ds[i]["observation.state"].numpy() for i in range(len(ds))])
     assert np.isfinite(states).all()
     assert ds[len(ds) - 1]["observation.images.front"].shape == (3, 48, 64)
