@@ -18,10 +18,8 @@ Before training it prints (and writes as the first row) the label statistics of 
 labels fall outside the workspace box (clamped onto the grid border), and how often two frames of one episode with
 near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
 one voxel apart (the ambiguity of closed-loop labels at a gripper change or a pause) and how many of those pairs the
-high level's optional state inputs tell apart (``of_them_told_apart_by_the_gripper_input``, ``..._motion_input``,
-``..._phase_input``),
-how many labels ``keypose_arrival_radius`` moved past a keyframe reached (``labels_moved_by_the_arrival_radius``), and
-the fewest and most keyframes the rule finds in one episode (a spread: demos of one task segmented differently, e.g. a
+high level's optional gripper input tells apart (``of_them_told_apart_by_the_gripper_input``), and the fewest
+and most keyframes the rule finds in one episode (a spread: demos of one task segmented differently, e.g. a
 slow-down that falls just under ``keyframe_still_tolerance`` in some demos and just over it in others), with the pause
 thresholds at which every episode gets the same count of distinct keyframes (``still_tolerances_with_one_count``, each
 with that count; keyframes closer than one voxel to the next count as one, ``distinct_keyframes_per_episode_range``).
@@ -54,13 +52,11 @@ from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
-from lerobot_hep.policy.state_inputs import state_channels
 from lerobot_hep.policy.voxelize import voxel_index
 from lerobot_hep.presets import preset_path
 
-# A state input tells two frames apart where one of its channels differs by more than this: near rest, a speed
-# difference of 0.65 keyframe_still_tolerance (log1p(0.65) = 0.5); a quarter of the gripper's normalized range.
-STATE_INPUT_DIFFERENCE = 0.5
+# The gripper input tells two frames apart where it differs by more than this: a quarter of its normalized range.
+GRIPPER_INPUT_DIFFERENCE = 0.5
 
 
 def build_policy(root: Path, preset: Path, overrides: dict) -> tuple[HEPPolicy, LeRobotDataset, object]:
@@ -85,7 +81,7 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
     """Clamped keypose labels and closed-loop label ambiguity between near-identical clouds of one episode."""
     c, table = policy.config, policy._keyframe_table()
     lo, hi = torch.tensor(c.workspace_min), torch.tensor(c.workspace_max)
-    n = len(table.keypose_keyframe)
+    n = len(table.next_keyframe)
     keyposes = table.keypose(torch.arange(n))
     outside = ~((keyposes >= lo) & (keyposes < hi)).all(-1)
     per_axis = {ax: int(((keyposes[:, i] < lo[i]) | (keyposes[:, i] >= hi[i])).sum()) for i, ax in enumerate("xyz")}
@@ -98,13 +94,9 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         grid[(idx[:, 0] * c.grid_size + idx[:, 1]) * c.grid_size + idx[:, 2]] = True
         occupancy.append(grid)
     occupancy = torch.stack(occupancy).float()
-    # the high level's optional state inputs (state_inputs.py) of every frame, as it sees them
-    states = policy.dataset_state_history(torch.arange(n))
-    inputs = {name: state_channels(states, c.layout, gripper=name == "gripper", motion=name == "motion",
-                                   motion_unit=c.keyframe_still_tolerance) for name in ("gripper", "motion")}
-    inputs["phase"] = policy.dataset_phase(torch.arange(n)).unsqueeze(-1).float()
-    pairs = ambiguous = 0
-    told_apart = dict.fromkeys(inputs, 0)
+    # the high level's optional gripper input (keypose_gripper_input) of every frame, as it sees it
+    gripper = policy.dataset_state_history(torch.arange(n))[:, -1, c.layout.gripper_index]
+    pairs = ambiguous = told_apart = 0
     episodes = torch.unique(table.episode_start)
     for start in episodes.tolist():
         frames = torch.nonzero(table.episode_start == start).flatten()
@@ -117,9 +109,8 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         pairs += int(near.sum())
         ambiguous_here = near & (dist > c.keypose_resolution)
         ambiguous += int(ambiguous_here.sum())
-        for name, x in inputs.items():
-            differ = (x[frames].unsqueeze(1) - x[frames].unsqueeze(0)).abs().amax(-1) > STATE_INPUT_DIFFERENCE
-            told_apart[name] += int((ambiguous_here & differ).sum())
+        differ = (gripper[frames].unsqueeze(1) - gripper[frames].unsqueeze(0)).abs() > GRIPPER_INPUT_DIFFERENCE
+        told_apart += int((ambiguous_here & differ).sum())
     counts = [len(k) for k in table.keyframes]
     return {
         "frames": n,
@@ -135,12 +126,10 @@ def label_statistics(policy: HEPPolicy, dataset: LeRobotDataset, iou_threshold: 
         "still_tolerances_with_one_count": table.still_tolerances_with_one_count,
         "labels_outside_box": int(outside.sum()),
         "labels_outside_box_per_axis": per_axis,
-        # frames whose label keypose_arrival_radius moved past a keyframe the arm is already that close to
-        "labels_moved_by_the_arrival_radius": int((table.keypose_keyframe != table.next_keyframe).sum()),
         "near_identical_pairs": pairs,
         "near_identical_pairs_with_labels_over_one_voxel_apart": ambiguous,
-        # of those, the pairs whose keypose_gripper_input / _motion_input / _phase_input channels differ
-        **{f"of_them_told_apart_by_the_{name}_input": count for name, count in told_apart.items()},
+        # of those, the pairs whose keypose_gripper_input differs
+        "of_them_told_apart_by_the_gripper_input": told_apart,
         "iou_threshold": iou_threshold,
     }
 
@@ -155,12 +144,12 @@ def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, res
     by_label: dict[str, list[int]] = {}
     targets_of: dict[int, torch.Tensor] = {}  # episode start -> its keyframe targets (frame indices), found once
     for i, p in zip(index.tolist(), predicted, strict=True):
-        label = table.keypose_keyframe[i]
+        label = table.next_keyframe[i]
         if (table.actions[label, :3] - p).norm() <= resolution:
             continue
         start, end = int(table.episode_start[i]), int(table.episode_end[i])
         if start not in targets_of:
-            targets_of[start] = torch.unique(table.keypose_keyframe[start : end + 1])
+            targets_of[start] = torch.unique(table.next_keyframe[start : end + 1])
         targets = targets_of[start]
         distance = (table.actions[targets, :3] - p).norm(dim=-1)
         nearest = targets[distance.argmin()]  # the nearest target decides, if it is within a voxel
@@ -186,13 +175,13 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         target = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps, :3]
         truth = table.keypose(index)
         indices.append(index)
-        predicted.append(planner.keypose(planner.keypose_logits(obs[OBS_POINT_CLOUD], states, phase(policy, index))))
+        predicted.append(planner.keypose(planner.keypose_logits(obs[OBS_POINT_CLOUD], states)))
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):
             actions, _ = planner.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
     keypose_err = torch.cat(keypose_err)
-    row = {"frames": len(table.keypose_keyframe), "keypose_error_m": float(keypose_err.mean()),
+    row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),
            "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
            "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean()),
            **keyframe_confusions(table, torch.cat(indices), torch.cat(predicted), c.keypose_resolution)}
@@ -244,18 +233,13 @@ def judge_checkpoint(args, overrides: dict) -> None:
     args.out.write_text(json.dumps(row) + "\n")
 
 
-def phase(policy: HEPPolicy, index: torch.Tensor) -> torch.Tensor | None:
-    """The events the dataset's frames ``index`` have passed, where the high level reads them (keypose_phase_input)."""
-    return policy.dataset_phase(index) if policy.config.keypose_phase_input else None
-
-
 def training_loss(policy: HEPPolicy, batch: dict, high_only: bool) -> tuple[torch.Tensor, dict]:
     """The loss a training step backpropagates and its logged parts: the policy's, or the high level's alone."""
     if not high_only:
         return policy.forward(batch)
     index = batch["index"]
     keypose, states = policy._keyframe_table().keypose(index), policy.dataset_state_history(index)
-    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, states, phase(policy, index))
+    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, states)
     return loss, {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
 
 
@@ -313,8 +297,8 @@ def main(argv: list[str] | None = None) -> None:
             if step % args.every == 0 or step == 1:
                 with torch.no_grad():
                     index = batch["index"]
-                    logits = policy.planner.keypose_logits(batch[OBS_POINT_CLOUD], policy.dataset_state_history(index),
-                                                         phase(policy, index)).flatten(1)
+                    logits = policy.planner.keypose_logits(batch[OBS_POINT_CLOUD],
+                                                           policy.dataset_state_history(index)).flatten(1)
                 margin = float((logits.max(1).values - logits.median(1).values).mean())
                 row = {"step": step, "wall_s": round(time.time() - start, 1),
                        "lr": [g["lr"] for g in optimizer.param_groups], **parts, "logit_margin": margin,

@@ -11,8 +11,7 @@ Before the rollouts, the high level's keypose ``t_high`` is predicted for the fi
 cloud rotated by 90 degrees about the workspace's vertical centre axis: HEP is SO(2)-equivariant (C4 in the CPU
 preset), so the second keypose is the first one rotated, up to float rounding. ``--trace`` prints, for every chunk
 the policy plans, the end effector's position and the keypose ``t_high`` it planned from (where a rollout loops or
-stalls, this shows which keyframe the high level keeps choosing), and the events it counted where it reads them
-(``keypose_phase_input``).
+stalls, this shows which keyframe the high level keeps choosing).
 """
 
 from __future__ import annotations
@@ -72,9 +71,8 @@ def main(argv: list[str] | None = None) -> None:
             planned_before = policy.last_keypose  # select_action replaces it whenever it plans a new chunk
             action = postprocessor(policy.select_action(policy_input(preprocessor, observation)))
             if args.trace and policy.last_keypose is not planned_before:
-                phase = "" if policy.last_phase is None else f", events passed {int(policy.last_phase[0])}"
                 print(f"  step {steps:3d}: end effector at {_cm(observation['agent_pos'][:3])}, "
-                      f"planned t_high {_cm(policy.last_keypose[0])}{phase}")
+                      f"planned t_high {_cm(policy.last_keypose[0])}")
             observation, _, terminated, truncated, info = env.step(action[0].numpy())
             done, steps = terminated or truncated, steps + 1
         successes.append(bool(info["is_success"]))

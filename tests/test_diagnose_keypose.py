@@ -32,20 +32,14 @@ def test_label_statistics_find_the_ambiguous_closed_loop_labels(dataset):
     assert stats["frames"] == 60 and stats["near_identical_pairs"] == 2 * 30 * 29 // 2
     ambiguous = stats["near_identical_pairs_with_labels_over_one_voxel_apart"]
     assert 0 < ambiguous < stats["near_identical_pairs"]
-    # the arm moves between the keyframes and rests at them: its motion tells most of those pairs apart
-    assert ambiguous / 2 < stats["of_them_told_apart_by_the_motion_input"] <= ambiguous
-    assert 0 <= stats["of_them_told_apart_by_the_gripper_input"] <= ambiguous
+    # the gripper closes at the block: it tells apart the pairs across the grasp, not those across the pauses
+    assert 0 < stats["of_them_told_apart_by_the_gripper_input"] < ambiguous
     assert stats["labels_outside_box"] == 0 and stats["keyframes_per_episode"] == 4.0
     assert stats["keyframes_per_episode_range"] == [4, 4]
     # the pause at the block and the gripper's closing there share one place: one distinct keyframe
     assert stats["distinct_keyframes_per_episode_range"] == [3, 3]
     assert stats["still_tolerances_with_one_count"][2e-3] == 3  # consistent at the rule's own threshold, which stays
     assert stats["still_tolerance_used"] == 2e-3 and stats["max_gap_used"] == 0
-    assert stats["labels_moved_by_the_arrival_radius"] == 0  # off in the preset
-    policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
-                                                                          "keypose_arrival_radius": 0.0125})
-    moved = diagnose.label_statistics(policy, ds, iou_threshold=0.9)["labels_moved_by_the_arrival_radius"]
-    assert 0 < moved < stats["frames"]  # --set reaches the table: the steps braking into a keyframe move on
 
 
 def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
@@ -97,8 +91,8 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
 def test_keyframe_confusions_tell_earlier_and_later_keyframes_from_elsewhere(dataset):
     policy, _, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128})
     table, resolution = policy._keyframe_table(), policy.config.keypose_resolution
-    frames = torch.arange(len(table.keypose_keyframe))
-    label = table.keypose_keyframe
+    frames = torch.arange(len(table.next_keyframe))
+    label = table.next_keyframe
     first = label[table.episode_start]  # each frame's episode's first keyframe target
     last = label[table.episode_end]
     position = lambda frame: table.actions[frame, :3]  # noqa: E731
@@ -127,7 +121,7 @@ def test_keyframe_confusions_tell_earlier_and_later_keyframes_from_elsewhere(dat
 
 def test_the_judge_gives_the_high_level_the_state_history_training_gives_it(dataset):
     policy, _, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
-                                                                          "keypose_motion_input": True})
+                                                                          "keypose_gripper_input": True})
     table = policy._keyframe_table()
     states = policy.dataset_state_history(torch.tensor([0, 5, 31]))  # episodes of 30 frames: the second from 30
     assert states.shape == (3, policy.config.n_state_history, 10)

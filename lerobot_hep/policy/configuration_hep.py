@@ -7,8 +7,7 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, the keypose head's training (``keypose_logit_scale``,
-``keypose_target_sigma``, ``keypose_gripper_input``, ``keypose_motion_input``, ``keypose_phase_input``,
-``keypose_arrival_radius``;
+``keypose_target_sigma``, ``keypose_gripper_input``;
 ``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
 measured both) and noise on the keypose the low level trains around (``low_level_keypose_noise``, off:
@@ -125,9 +124,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_logit_scale: float = 10.0  # fixed gain on the head's logits: AdamW moves them 10x faster (1: plain head)
     keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
     keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
-    keypose_motion_input: bool = False  # the state history's per-step motion as invariant per-point inputs of it too
-    keypose_phase_input: bool = False  # how many pauses and gripper changes the episode has passed, an input of it too
-    keypose_arrival_radius: float = 0.0  # closed loop: a keyframe this near the arm (m) is reached (next one in view)
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
@@ -226,15 +222,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"keypose_logit_scale must be > 0, got {self.keypose_logit_scale}")
         if self.keypose_target_sigma < 0:
             raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
-        if self.keypose_motion_input and self.n_state_history < 2:
-            raise ValueError("keypose_motion_input needs a state history to move in: n_state_history >= 2, "
-                             f"got {self.n_state_history}")
-        if self.keypose_arrival_radius < 0:
-            raise ValueError(f"keypose_arrival_radius must be >= 0 (0: the next keyframe labels until its step), "
-                             f"got {self.keypose_arrival_radius}")
-        if self.keypose_arrival_radius > 0 and self.control_mode == "open_loop":
-            raise ValueError("keypose_arrival_radius applies to closed loop only: an open-loop segment ends at the "
-                             "next keyframe, so its keypose must be that keyframe's")
         if self.low_level_keypose_noise < 0:
             raise ValueError(f"low_level_keypose_noise must be >= 0 (0: the exact keypose), "
                              f"got {self.low_level_keypose_noise}")
@@ -278,11 +265,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
         return max((hi - lo) / self.grid_size for lo, hi in zip(self.workspace_min, self.workspace_max, strict=True))
 
     @property
-    def high_level_reads_state(self) -> bool:
-        """Whether the high level takes the state history as well as the cloud (``keypose_*_input``)."""
-        return self.keypose_gripper_input or self.keypose_motion_input or self.keypose_phase_input
-
-    @property
     def keyframe_rule(self) -> KeyframeRule:
         return KeyframeRule(
             gripper_threshold=self.keyframe_gripper_threshold,
@@ -301,9 +283,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             "label_resolution": self.keypose_resolution,
             "make_consistent": self.keyframe_make_consistent,
             "fallback_max_gap": self.keyframe_fallback_max_gap,
-            "arrival_radius": self.keypose_arrival_radius,
-            # the label moves on only where the low level still sees the gripper: the ball inside its local cube
-            "view_radius": self.local_window / 2 if self.use_frame_transfer else float("inf"),
         }
 
     # --- LeRobot contract --------------------------------------------------------------------------------------------

@@ -3,9 +3,8 @@
 A keyframe is a step where the gripper opens or closes, or where the arm comes to rest with a stable gripper
 (PerAct's ``keypoint_discovery`` rule; docs/design.md, "Keyframes"), plus the last step of the episode.
 
-* closed loop: at step ``t`` the high level predicts the translation of the next keyframe ``k > t`` (of the one after
-  it where the arm has all but reached ``k``: :func:`keypose_keyframe_per_step`) and the low level the next
-  ``horizon`` actions (edge-padded at the episode end), both expressed in that keyframe's frame;
+* closed loop: at step ``t`` the high level predicts the translation of the next keyframe ``k > t`` and the low
+  level the next ``horizon`` actions (edge-padded at the episode end), both expressed in that keyframe's frame;
 * open loop: the low-level target is the segment ``t .. k`` resampled to ``horizon`` steps (linear interpolation,
   Hierarchical Diffusion Policy's scheme), so executing it drives the robot to the keyframe.
 
@@ -143,35 +142,6 @@ def next_keyframe_per_step(keyframes: list[int], length: int) -> np.ndarray:
     return kf[np.minimum(idx, len(kf) - 1)]
 
 
-def keypose_keyframe_per_step(
-    keyframes: list[int], positions: np.ndarray, action_positions: np.ndarray, arrival_radius: float,
-    view_radius: float = np.inf,
-) -> np.ndarray:
-    """``(T,)`` index of the keyframe whose keypose labels each step in closed loop: the next keyframe
-    (:func:`next_keyframe_per_step`), passed over while the arm is within ``arrival_radius`` metres of its keypose
-    and no further than ``view_radius`` from the following one's (where Frame Transfer still shows the low level
-    the gripper: half the edge of its local window).
-
-    Around a keyframe the arm slows to rest, so the clouds of the last steps before it and of the first steps at it
-    look alike, while the plain next-keyframe label flips between them from this keyframe to the one after. Counting
-    the keyframe as reached once the arm is that close gives all those steps the following keyframe's label, and a
-    gripper at a keyframe never learns to point at where it already is. Only distances enter, so the labels are
-    invariant to rigid motions of the episode. ``positions``: ``(T, 3)`` end-effector positions (state);
-    ``action_positions``: ``(T, 3)`` the actions' translations (a keyframe's keypose is its row); ``arrival_radius``
-    0 gives :func:`next_keyframe_per_step`.
-    """
-    label = next_keyframe_per_step(keyframes, len(positions))
-    if arrival_radius <= 0:
-        return label
-    following = dict(zip(keyframes[:-1], keyframes[1:], strict=True))  # the last keyframe labels to the end
-    for t in range(len(positions)):
-        while (label[t] in following
-               and np.linalg.norm(positions[t] - action_positions[label[t]]) <= arrival_radius
-               and np.linalg.norm(positions[t] - action_positions[following[label[t]]]) <= view_radius):
-            label[t] = following[label[t]]
-    return label
-
-
 def resample_segments(chunk: Tensor, last: Tensor, horizon: int) -> Tensor:
     """Linearly resample the first ``last + 1`` steps of each trajectory to ``horizon`` steps, keeping both ends.
 
@@ -204,14 +174,11 @@ class KeyframeTable:
     edge), ``make_consistent`` switches to the nearest pause threshold at which they agree on two or more
     (:func:`still_tolerance_with_subgoals`) or, where there is none, adds a keyframe every ``fallback_max_gap`` steps
     (``rule`` then holds the rule used); where the counts still differ, a warning names the thresholds at which they
-    would agree (:func:`consistent_still_tolerances`). ``arrival_radius`` (metres) moves a frame's keypose label past
-    the keyframes the arm is already that close to, where it stays within ``view_radius`` of the next one
-    (:func:`keypose_keyframe_per_step`; closed loop only: an open-loop segment still ends at the next keyframe).
+    would agree (:func:`consistent_still_tolerances`).
     """
 
     def __init__(self, states: Tensor, actions: Tensor, episode_index: Tensor, rule: KeyframeRule, cache_dir=None,
-                 label_resolution: float = 0.0, make_consistent: bool = False, fallback_max_gap: int = 0,
-                 arrival_radius: float = 0.0, view_radius: float = np.inf):
+                 label_resolution: float = 0.0, make_consistent: bool = False, fallback_max_gap: int = 0):
         if len(episode_index) and not bool((episode_index[1:] >= episode_index[:-1]).all()):
             raise ValueError("dataset frames must be stored episode by episode (global index order)")
         _, lengths = torch.unique_consecutive(episode_index, return_counts=True)
@@ -260,14 +227,6 @@ class KeyframeTable:
                 for kf, s, n in zip(self.keyframes, starts, lengths, strict=True)
             ]
         )
-        # the closed-loop keypose label of every frame (keypose_keyframe_per_step): the next keyframe at radius 0
-        self.keypose_keyframe = self.next_keyframe if arrival_radius <= 0 else torch.cat(
-            [
-                torch.from_numpy(keypose_keyframe_per_step(kf, positions, self.actions[s : s + n, :3].numpy(),
-                                                           arrival_radius, view_radius)) + s
-                for kf, s, n, (positions, _) in zip(self.keyframes, starts, lengths, self.episodes(), strict=True)
-            ]
-        )
 
     def _use_rule(self, rule: KeyframeRule) -> None:
         """Discover (or read from the cache) every episode's keyframes under ``rule`` and count the distinct ones."""
@@ -314,8 +273,7 @@ class KeyframeTable:
     @classmethod
     def from_dataset_root(
         cls, root, rule: KeyframeRule = KeyframeRule(), label_resolution: float = 0.0,
-        make_consistent: bool = False, fallback_max_gap: int = 0, arrival_radius: float = 0.0,
-        view_radius: float = np.inf,
+        make_consistent: bool = False, fallback_max_gap: int = 0,
     ) -> KeyframeTable:
         """Read the low-dimensional columns of a LeRobot v3 dataset (never its point clouds or videos)."""
         import pyarrow.parquet as pq
@@ -332,7 +290,7 @@ class KeyframeTable:
             raise ValueError(f"{root}: frame indices are not contiguous from 0")
         column = lambda name: torch.as_tensor(np.stack(table.column(name).to_numpy(zero_copy_only=False)))[order]  # noqa: E731
         return cls(column(OBS_STATE), column(ACTION), column("episode_index"), rule, root / "hep_keyframes",
-                   label_resolution, make_consistent, fallback_max_gap, arrival_radius, view_radius)
+                   label_resolution, make_consistent, fallback_max_gap)
 
     def _frames(self, index: Tensor, offsets: Tensor) -> Tensor:
         """``(B, L)`` frame indices ``index + offsets``, clamped to each frame's episode (edge padding)."""
@@ -345,9 +303,8 @@ class KeyframeTable:
         return self.states[self._frames(index, torch.arange(1 - steps, 1))]
 
     def keypose(self, index: Tensor) -> Tensor:
-        """``(B, 3)`` the keypose label: translation of the next keyframe's action (of the one after it where the arm
-        is within ``arrival_radius`` of it already: :func:`keypose_keyframe_per_step`)."""
-        return self.actions[self.keypose_keyframe[index.long().cpu()], :3]
+        """``(B, 3)`` the keypose label: translation of the next keyframe's action."""
+        return self.actions[self.next_keyframe[index.long().cpu()], :3]
 
     def closed_loop_actions(self, index: Tensor, horizon: int) -> Tensor:
         """``(B, horizon, D)`` actions ``t .. t + horizon - 1`` (the last action repeated after the episode end)."""

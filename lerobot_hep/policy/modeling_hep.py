@@ -32,7 +32,6 @@ from .mixed_precision import float32_on_cpu
 from .module_hash import use_identity_hashing
 from .processor_hep import equivariant_normalization_stats
 from .stacked_voxel import StackedVoxelEncoder
-from .state_inputs import keyframes_passed, state_channel_count, state_channels
 from .unet3d import EquivariantGridEncoder, EquivariantUNet3D
 from .voxelize import voxel_center, voxel_index, voxelize
 
@@ -60,7 +59,6 @@ class HEPPolicy(PreTrainedPolicy):
         self._dataset_root: Path | None = Path(dataset_meta.root) if getattr(dataset_meta, "root", None) else None
         self._target_stats = equivariant_normalization_stats(dataset_stats, config)
         self._keyframes: KeyframeTable | None = None
-        self._dataset_phases: Tensor | None = None
         self.reset()
 
     # --- LeRobot API -------------------------------------------------------------------------------------------------
@@ -87,14 +85,12 @@ class HEPPolicy(PreTrainedPolicy):
             OBS_STATE: deque(maxlen=self.config.n_state_history),
             ACTION: deque(maxlen=self.config.n_action_steps),
         }
-        self._episode_states: list[Tensor] = []  # every (B, D) state since the reset, with keypose_phase_input
         self._last_keypose_logits: Tensor | None = None
         self.last_keypose: Tensor | None = None  # (B, 3) t_high of the last planned chunk
-        self.last_phase: Tensor | None = None  # (B,) events it counted, with keypose_phase_input
 
     def use_keyframes_from(self, root: str | Path) -> None:
         """Train on the dataset at ``root`` (a LeRobot dataset root); lerobot-train sets this via ``dataset_meta``."""
-        self._dataset_root, self._keyframes, self._dataset_phases = Path(root), None, None
+        self._dataset_root, self._keyframes = Path(root), None
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         """Training loss ``L_high + L_low`` on a LeRobotDataset batch.
@@ -114,11 +110,10 @@ class HEPPolicy(PreTrainedPolicy):
         states = self.dataset_state_history(index).to(device)
         actions = self._normalize(actions, ACTION).to(device)
         keypose = table.keypose(index).to(device)  # xyz is not rescaled by the normalizer (metric frames)
-        phase = self.dataset_phase(index).to(device) if c.keypose_phase_input else None
         cloud = batch[OBS_POINT_CLOUD]
         if c.augment_yaw_deg > 0 or c.augment_shift_voxels > 0:
             cloud, (states, actions), keypose = self._augment(cloud, [states, actions], keypose)
-        loss_high, loss_low, keypose_error = self.model.compute_loss(cloud, states, actions, keypose, phase)
+        loss_high, loss_low, keypose_error = self.model.compute_loss(cloud, states, actions, keypose)
         loss = c.high_level_loss_weight * loss_high + loss_low
         return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), "keypose_error_m": keypose_error}
 
@@ -128,43 +123,26 @@ class HEPPolicy(PreTrainedPolicy):
         the current step only."""
         return self._normalize(self._keyframe_table().state_history(index, self.config.n_state_history), OBS_STATE)
 
-    def dataset_phase(self, index: Tensor) -> Tensor:
-        """``(B,)`` events passed by the training dataset's frames ``index`` (``keypose_phase_input``), counted over
-        each episode's states from its first step, as :meth:`select_action` counts a rollout's."""
-        if self._dataset_phases is None:
-            table, c = self._keyframe_table(), self.config
-            states = self._normalize(table.states, OBS_STATE)
-            _, lengths = torch.unique_consecutive(table.episode_start, return_counts=True)
-            self._dataset_phases = torch.cat([
-                keyframes_passed(episode[None], c.layout, c.keyframe_still_tolerance, c.keyframe_min_gap)[0]
-                for episode in states.split(lengths.tolist())
-            ])
-        return self._dataset_phases[index]
-
     @torch.no_grad()
     @float32_on_cpu
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """``(B, n_action_steps, D)`` absolute actions (normalized gripper) for the observation in ``batch``.
 
         Uses the state history collected by :meth:`select_action` when there is one, otherwise the batch's
-        ``observation.state`` (``(B, D)`` or ``(B, n_state_history, D)``); the same for the events counted with
-        ``keypose_phase_input``, over every state since :meth:`reset`. ``noise`` ``(B, horizon, D)`` fixes the
+        ``observation.state`` (``(B, D)`` or ``(B, n_state_history, D)``). ``noise`` ``(B, horizon, D)`` fixes the
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
-        phase = self._phase(states)
-        logits = planner.keypose_logits(cloud, states, phase)
+        logits = planner.keypose_logits(cloud, states)
         keypose = planner.keypose(logits)
         actions, _ = planner.generate(cloud, states, noise=noise, keypose=keypose)
-        self._last_keypose_logits, self.last_keypose, self.last_phase = logits, keypose, phase
+        self._last_keypose_logits, self.last_keypose = logits, keypose
         return actions[:, : self.config.n_action_steps]
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """One ``(B, D)`` action; a new chunk is predicted whenever the queue of ``n_action_steps`` runs empty."""
         self._queues = populate_queues(self._queues, {OBS_STATE: batch[OBS_STATE]})
-        if self.config.keypose_phase_input:
-            self._episode_states.append(self._queues[OBS_STATE][-1])
         if len(self._queues[ACTION]) == 0:
             self._queues[ACTION].extend(self.predict_action_chunk(batch, noise=noise).transpose(0, 1))
         return self._queues[ACTION].popleft()
@@ -189,8 +167,8 @@ class HEPPolicy(PreTrainedPolicy):
 
     # --- helpers -----------------------------------------------------------------------------------------------------
     def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
-        states = self._states(batch) if self.config.high_level_reads_state else None
-        return self.planner.keypose_logits(batch[OBS_POINT_CLOUD], states, self._phase(states))
+        states = self._states(batch) if self.config.keypose_gripper_input else None
+        return self.planner.keypose_logits(batch[OBS_POINT_CLOUD], states)
 
     def _augment(self, cloud: Tensor, poses: list[Tensor], keypose: Tensor) -> tuple[Tensor, list[Tensor], Tensor]:
         """A random yaw about the workspace axis and sub-voxel shift per sample (augmentation.py); a sample whose
@@ -211,22 +189,12 @@ class HEPPolicy(PreTrainedPolicy):
             return torch.stack(list(self._queues[OBS_STATE]), dim=1)
         if OBS_STATE not in batch:
             raise ValueError(f"HEP needs '{OBS_STATE}' in the batch: the low level reads the state history, and the "
-                             "high level too with keypose_gripper_input or keypose_motion_input")
+                             "high level too with keypose_gripper_input")
         states = _state_history(batch[OBS_STATE])
         n = self.config.n_state_history
         if states.shape[1] < n:  # a single observation: repeat it, as the queues do at an episode start
             states = torch.cat([states[:, :1].expand(-1, n - states.shape[1], -1), states], dim=1)
         return states[:, -n:]
-
-    def _phase(self, states: Tensor | None) -> Tensor | None:
-        """``(B,)`` events the episode has passed (``keypose_phase_input``; else None): over every state
-        :meth:`select_action` has seen since :meth:`reset`, or, called without it, over ``states`` (:meth:`_states`
-        of the batch) as the whole episode (one state repeated: an episode start, no events)."""
-        if not self.config.keypose_phase_input:
-            return None
-        c = self.config
-        episode = torch.stack(self._episode_states, dim=1) if self._episode_states else states
-        return keyframes_passed(episode, c.layout, c.keyframe_still_tolerance, c.keyframe_min_gap)[:, -1]
 
     def _keyframe_table(self) -> KeyframeTable:
         if self._keyframes is None:
@@ -357,10 +325,8 @@ class HEPModel(nn.Module):
             voxel_size=tuple((extent / grid).tolist()),
             stacked=config.use_stacked_voxels,
         )
-        # rgb, and the state inputs that tell closed-loop keypose labels apart where the cloud cannot (state_inputs.py)
-        state_inputs = state_channel_count(config.n_state_history, config.keypose_gripper_input,
-                                           config.keypose_motion_input) + int(config.keypose_phase_input)
-        self.high_encoder = stacked_voxels(ws_extent, config.grid_size, 3 + state_inputs)
+        # rgb, and with keypose_gripper_input the gripper opening
+        self.high_encoder = stacked_voxels(ws_extent, config.grid_size, 3 + int(config.keypose_gripper_input))
         self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=tuple(map(fields, config.unet_widths)))
         # Without Frame Transfer the low level sees the whole workspace around its centre instead of a local window.
         low_extent = torch.full((3,), config.local_window) if config.use_frame_transfer else ws_extent
@@ -407,32 +373,24 @@ class HEPModel(nn.Module):
             self.eval()
 
     # --- high level ----------------------------------------------------------------------------------------------
-    def keypose_logits(self, cloud: Tensor, states: Tensor | None = None, phase: Tensor | None = None) -> Tensor:
+    def keypose_logits(self, cloud: Tensor, states: Tensor | None = None) -> Tensor:
         """``(B, N, 6)`` cloud -> ``(B, G, G, G)`` invariant logits over the workspace grid, indexed (x, y, z).
 
-        ``states`` ``(B, n_state_history, D)``: the (normalized) state history, required with ``keypose_gripper_input``
-        or ``keypose_motion_input``; ``phase`` ``(B,)``: the events the episode has passed
-        (``state_inputs.keyframes_passed``), required with ``keypose_phase_input``. Their invariant channels
-        (state_inputs.py) join every point's colour.
+        ``states`` ``(B, n_state_history, D)``: the (normalized) state history, required with
+        ``keypose_gripper_input``, whose current gripper opening, invariant under T(3) x SO(2), joins every point's
+        colour as one more scalar (the stacked-voxel encoder's equivariance is untouched).
         Equivariant: rotating the cloud by 90 degrees about the workspace axis rotates the logit grid. Shifting it by
         whole voxels shifts the grid only approximately: the U-Net's zero padding and 2x2x2 pooling see where the
         scene sits in the grid.
         """
         c = self.config
-        if c.high_level_reads_state:
-            if states is None:
-                raise ValueError("keypose_*_input: keypose_logits needs the state history "
-                                 f"(B, n_state_history={c.n_state_history}, D)")
-            # normalized positions are metric (equivariant_normalization_stats), so displacements are in metres
-            channels = state_channels(states, c.layout, c.keypose_gripper_input, c.keypose_motion_input,
-                                      c.keyframe_still_tolerance)
-            if c.keypose_phase_input:
-                if phase is None or phase.shape != (cloud.shape[0],):
-                    raise ValueError("keypose_phase_input: keypose_logits needs the events each episode has passed, "
-                                     f"phase ({cloud.shape[0]},), got {None if phase is None else tuple(phase.shape)}")
-                channels = torch.cat([channels, phase.to(channels).unsqueeze(-1)], dim=-1)
-            channels = channels.to(cloud.dtype)
-            cloud = torch.cat([cloud, channels[:, None].expand(-1, cloud.shape[1], -1)], dim=-1)
+        if c.keypose_gripper_input:
+            if states is None or states.dim() != 3 or states.shape[-1] != c.layout.dim:
+                raise ValueError("keypose_gripper_input: keypose_logits needs the state history "
+                                 f"(B, n_state_history={c.n_state_history}, {c.layout.dim}), got "
+                                 f"{None if states is None else tuple(states.shape)}")
+            gripper = states[:, -1, c.layout.gripper_index].to(cloud.dtype)
+            cloud = torch.cat([cloud, gripper[:, None, None].expand(-1, cloud.shape[1], 1)], dim=-1)
         voxels = voxelize(cloud, self.workspace_min, self.workspace_max, c.grid_size, c.max_points_per_voxel)
         return c.keypose_logit_scale * self.high_unet(self.high_encoder(voxels))
 
@@ -496,14 +454,13 @@ class HEPModel(nn.Module):
             cond_poses = torch.cat([cond_poses, row], dim=1)
         return obs_features, cond_poses, origin
 
-    def high_level_loss(self, cloud: Tensor, keypose: Tensor, states: Tensor | None = None,
-                        phase: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def high_level_loss(self, cloud: Tensor, keypose: Tensor, states: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Cross-entropy of the keypose heatmap against the demonstrated keypose, and the ``(B,)`` argmax errors (m).
 
         The target is the one-hot keypose voxel, or with ``keypose_target_sigma > 0`` a Gaussian over voxel centres
         around the continuous keypose (sigma in voxels): rotating or translating the scene moves it with the grid.
         """
-        logits = self.keypose_logits(cloud, states, phase)
+        logits = self.keypose_logits(cloud, states)
         loss = F.cross_entropy(logits.flatten(1).float(), self.keypose_target(keypose))  # float32 under autocast too
         with torch.no_grad():
             errors = (self.keypose(logits) - keypose).norm(dim=-1)
@@ -536,7 +493,7 @@ class HEPModel(nn.Module):
         return F.mse_loss(pred.float(), noise if c.prediction_type == "epsilon" else clean)
 
     def compute_loss(
-        self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor, phase: Tensor | None = None
+        self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor
     ) -> tuple[Tensor, Tensor, float]:
         """Training losses with the demonstrated keypose as the frame (teacher forcing, paper section 4.4).
 
@@ -547,27 +504,26 @@ class HEPModel(nn.Module):
 
         Args:
             cloud: ``(B, N, 6)``; states: ``(B, n_state_history, D)``; actions: ``(B, horizon, D)`` absolute targets;
-            keypose: ``(B, 3)`` demonstrated keypose translation; phase: ``(B,)`` events passed (keypose_phase_input).
+            keypose: ``(B, 3)`` demonstrated keypose translation.
         Returns:
             ``(L_high, L_low, mean keypose error in metres of the argmax)``.
         """
-        loss_high, errors = self.high_level_loss(cloud, keypose, states, phase)
+        loss_high, errors = self.high_level_loss(cloud, keypose, states)
         if self.config.low_level_keypose_noise > 0:
             keypose = keypose + self.config.low_level_keypose_noise * torch.randn_like(keypose)
         return loss_high, self.low_level_loss(cloud, states, actions, keypose), float(errors.mean())
 
     def generate(
-        self, cloud: Tensor, states: Tensor, noise: Tensor | None = None, keypose: Tensor | None = None,
-        phase: Tensor | None = None,
+        self, cloud: Tensor, states: Tensor, noise: Tensor | None = None, keypose: Tensor | None = None
     ) -> tuple[Tensor, Tensor]:
         """Sample a chunk: ``(B, horizon, D)`` absolute actions and the ``(B, 3)`` keypose they were planned from.
 
         ``keypose`` ``(B, 3)`` replaces the high level's prediction (e.g. a demonstrated keypose, to judge the low
-        level alone); ``phase`` ``(B,)`` is the high level's with ``keypose_phase_input``.
+        level alone).
         """
         c = self.config
         if keypose is None:
-            keypose = self.keypose(self.keypose_logits(cloud, states, phase))
+            keypose = self.keypose(self.keypose_logits(cloud, states))
         obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
         shape = (cloud.shape[0], c.horizon, c.layout.dim)
         sample = noise.to(cloud) if noise is not None else torch.randn(shape, device=cloud.device, dtype=cloud.dtype)

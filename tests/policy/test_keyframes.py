@@ -4,14 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.keyframes import (
     KeyframeRule,
     KeyframeTable,
     consistent_still_tolerances,
     discover_keyframes,
     distinct_keyframes,
-    keypose_keyframe_per_step,
     next_keyframe_per_step,
     resample_segments,
     still_tolerance_with_subgoals,
@@ -73,47 +71,6 @@ def test_empty_episode_is_an_error():
 
 def test_next_keyframe_per_step():
     assert next_keyframe_per_step([3, 7, 9], 10).tolist() == [3, 3, 3, 7, 7, 7, 7, 9, 9, 9]
-
-
-def test_an_arrival_radius_labels_the_steps_near_a_keyframe_with_the_one_after():
-    pos, gripper = constructed_trajectory()  # keyframes 11 (rest at x = 10 cm), 20 (gripper closes), 25 (last)
-    keyframes = discover_keyframes(pos, gripper)
-    assert np.array_equal(keypose_keyframe_per_step(keyframes, pos, pos, 0.0), next_keyframe_per_step(keyframes, 26))
-    # within 1.5 cm of keyframe 11 from step 9 (1 cm short of it); of keyframe 20's pose from step 18 (1.4 cm away:
-    # 1 cm in y and in z); the last keyframe labels to the end whatever the distance
-    expected = [11] * 9 + [20] * 9 + [25] * 8
-    assert keypose_keyframe_per_step(keyframes, pos, pos, 0.015).tolist() == expected
-    # a radius that holds two keyframes passes over both (11 and 20 are 5.1 cm apart: from step 10 the arm rests at 11)
-    assert keypose_keyframe_per_step(keyframes, pos, pos, 0.06)[10:15].tolist() == [25] * 5
-    # a keyframe is passed over only where the arm is within view_radius of the next keypose: from 5.2 cm (step 9)
-    # and 5.1 cm (at rest, steps 10-14) of keyframe 20's, but 6 cm and more (steps 18-19) of the last one's
-    assert keypose_keyframe_per_step(keyframes, pos, pos, 0.015, view_radius=0.055).tolist() == \
-        [11] * 9 + [20] * 11 + [25] * 6
-    assert np.array_equal(keypose_keyframe_per_step(keyframes, pos, pos, 0.015, view_radius=0.03),
-                          next_keyframe_per_step(keyframes, 26))
-    # only distances to the keyposes count: a rotation about z and a shift of the episode keep every label
-    c, s = np.cos(0.7), np.sin(0.7)
-    moved = pos @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + [0.3, -0.2, 0.1]
-    assert keypose_keyframe_per_step(keyframes, moved, moved, 0.015).tolist() == expected
-
-
-def test_the_table_moves_keypose_labels_only_and_the_config_keeps_the_radius_to_closed_loop():
-    pos, _ = constructed_trajectory()  # an open gripper throughout here: keyframes 11 and 25
-    table = table_of([pos], rule=KeyframeRule(), arrival_radius=0.015)
-    plain = table_of([pos], rule=KeyframeRule())
-    assert table.keyframes == plain.keyframes == [[11, 25]]
-    index = torch.arange(len(pos))
-    assert torch.equal(table.keypose(index[:9]), plain.keypose(index[:9]))  # more than 1.5 cm short of keyframe 11
-    assert torch.equal(table.keypose(index[9:11]), table.actions[[25, 25], :3])  # 1 cm short, then at rest there
-    # an open-loop segment still ends at the next keyframe
-    assert torch.equal(table.next_keyframe, plain.next_keyframe)
-    assert torch.equal(table.open_loop_actions(index, 6), plain.open_loop_actions(index, 6))
-    options = HEPConfig(keypose_arrival_radius=0.0125, local_window=0.24).keyframe_table_options
-    assert options["arrival_radius"] == 0.0125 and options["view_radius"] == 0.12  # the ball in the local window
-    with pytest.raises(ValueError, match="keypose_arrival_radius must be >= 0"):
-        HEPConfig(keypose_arrival_radius=-0.01)
-    with pytest.raises(ValueError, match="closed loop only"):
-        HEPConfig(keypose_arrival_radius=0.0125, control_mode="open_loop")
 
 
 def test_resample_segments_keeps_ends_and_is_linear():

@@ -11,7 +11,6 @@ from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.geometry import POSE10, rotate_points_z
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
-from lerobot_hep.policy.state_inputs import keyframes_passed
 
 from .synthetic_data import WORKSPACE_MAX, WORKSPACE_MIN, episode, make_dataset
 
@@ -234,26 +233,6 @@ def test_forward_without_dataset_names_the_fix(dataset):
         HEPPolicy(config).forward(pre(next(iter(dl))))
 
 
-def test_training_counts_a_demos_events_as_a_rollout_of_it_would(dataset):
-    # keypose_phase_input: the count each training frame gets is what select_action would count over the demo's
-    # states up to that frame, normalized by the preprocessor as in a rollout
-    config = make_config(keypose_phase_input=True)
-    ds, dl = loader(dataset, config)
-    pre, _ = make_hep_pre_post_processors(config, ds.meta.stats)
-    policy = HEPPolicy(config, dataset_stats=ds.meta.stats)
-    policy.use_keyframes_from(dataset)
-    frames = [i for i in range(len(ds)) if int(ds.hf_dataset[i]["episode_index"]) == 1]
-    seen = pre({key: torch.stack([torch.as_tensor(ds.hf_dataset[i][key]) for i in frames])
-                for key in ("observation.state", "observation.point_cloud")})
-    rollout = keyframes_passed(seen["observation.state"][None], config.layout, config.keyframe_still_tolerance,
-                               config.keyframe_min_gap)[0]
-    training = policy.dataset_phase(torch.tensor(frames))
-    assert torch.equal(training, rollout)
-    assert training[-1] >= 3  # not vacuous: the demo pauses above the block, at it, and closes the gripper
-    loss, _ = policy.forward(pre(next(iter(dl))))
-    assert torch.isfinite(loss)
-
-
 def test_the_config_records_the_pause_threshold_training_chose(dataset):
     # at 21 mm/step some synthetic demos count the slow start of their descent as a pause and others do not; their
     # real pauses (standing still) agree at every candidate, and 5 mm is the nearest to 21 mm
@@ -368,72 +347,29 @@ def test_keypose_target_peaks_at_the_keypose_voxel_and_rotates_with_the_grid(sig
     assert relative_error(rotated.reshape(2, g, g, g), grid) > 0.5  # not vacuous: the target moved
 
 
-@pytest.mark.parametrize("state_input", ["keypose_gripper_input", "keypose_motion_input", "keypose_phase_input"])
-def test_state_inputs_change_the_heatmap_and_keep_it_equivariant(state_input):
+def test_gripper_input_changes_the_heatmap_and_keeps_it_equivariant():
     torch.manual_seed(0)
-    policy = HEPPolicy(make_config(**{state_input: True}))
+    policy = HEPPolicy(make_config(keypose_gripper_input=True))
     torch.nn.init.normal_(policy.model.high_unet.head.weights)  # the zero-initialised head hides every input
     policy.eval()  # escnn expands the filters of the new weights here
     cloud, states = block_scenes()
-    with pytest.raises(ValueError, match="needs the state history"):
+    with pytest.raises(ValueError, match=r"needs the state history \(B, n_state_history=3, 10\), got None"):
         policy.model.keypose_logits(cloud)
+    with pytest.raises(ValueError, match=r"got \(2, 10\)"):
+        policy.model.keypose_logits(cloud, states[:, -1])
     with pytest.raises(ValueError, match="needs 'observation.state' in the batch"):
         policy.predict_keypose({"observation.point_cloud": cloud})
 
-    phase = torch.tensor([0, 2]) if state_input == "keypose_phase_input" else None
-    if phase is not None:
-        with pytest.raises(ValueError, match=r"needs the events each episode has passed, phase \(2,\), got None"):
-            policy.model.keypose_logits(cloud, states)
-
-    def logits(c, s, p=phase):
+    def logits(c, s):
         torch.manual_seed(0)
-        return policy.model.keypose_logits(c, s, p)
+        return policy.model.keypose_logits(c, s)
 
     base = logits(cloud, states)
-    other, other_phase = states.clone(), phase
-    if state_input == "keypose_gripper_input":
-        other[:, -1, -1] = -states[:, -1, -1] + 0.5
-    elif state_input == "keypose_motion_input":  # the same current pose, reached at rest instead of in motion
-        other[:, :-1] = states[:, -1:]
-    else:  # the same observation, one keyframe further into the episode
-        other_phase = phase + 1
-    assert relative_error(logits(cloud, other, other_phase), base) > 1e-3
+    other = states.clone()
+    other[:, -1, -1] = -states[:, -1, -1] + 0.5
+    assert relative_error(logits(cloud, other), base) > 1e-3
     rotated = logits(rotate_about_center(cloud, 1), rotate_about_center(states, 1))
     assert relative_error(rotated, torch.rot90(base, 1, dims=(1, 2))) < 1e-4
-
-
-def test_select_action_counts_the_events_of_the_whole_episode():
-    # keypose_phase_input: the plan at step 8 counts the pause at step 5, which the state queue no longer holds
-    torch.manual_seed(0)
-    policy = HEPPolicy(make_config(keypose_phase_input=True, n_action_steps=4))
-    torch.nn.init.normal_(policy.model.high_unet.head.weights)  # the zero-initialised head hides every input
-    policy.eval()
-    cloud, states = block_scenes(seeds=(0,))
-    steps = states[:, -1:].repeat(1, 9, 1)
-    steps[:, :4, 0] += 0.01 * torch.arange(-4, 0)  # 1 cm per step, at rest from step 5
-    for t in range(9):
-        torch.manual_seed(t)
-        policy.select_action({"observation.point_cloud": cloud, "observation.state": steps[:, t]})
-    c = policy.config
-    assert torch.equal(keyframes_passed(steps, c.layout, c.keyframe_still_tolerance, c.keyframe_min_gap)[:, -1],
-                       torch.tensor([1]))
-
-    def heatmap(phase):
-        torch.manual_seed(8)  # the voxelizer's draws of the plan at step 8
-        history = steps[:, -c.n_state_history:]
-        return policy.model.keypose_logits(cloud, history, torch.tensor([phase])).flatten(1).softmax(-1)
-
-    planned = policy.last_keypose_heatmap.flatten(1)
-    torch.testing.assert_close(planned, heatmap(1))
-    assert relative_error(planned, heatmap(0)) > 1e-3  # what the queue alone (all at rest) would have counted
-    assert torch.equal(policy.last_phase, torch.tensor([1]))
-    policy.reset()
-    assert policy._episode_states == [] and policy.last_phase is None
-
-
-def test_motion_input_needs_a_state_history():
-    with pytest.raises(ValueError, match="keypose_motion_input needs .* n_state_history >= 2, got 1"):
-        make_config(keypose_motion_input=True, n_state_history=1)
 
 
 def test_version_0_1_checkpoints_are_refused_with_their_version():
