@@ -11,16 +11,17 @@ folded back and projected to the pose field type: ``eps(g a, k, g o) = g eps(a, 
 linear input and output projections.
 
 CPU inference, where a chunk is ten denoiser calls on a batch of ``B * N`` short sequences, takes two shortcuts that
-keep the values (docs/design.md, "CPU speed: workarounds in escnn and PyTorch paths"): small 1-D convolutions run as
-one matrix product (:class:`Conv1d`), and :meth:`EquivariantConditionalUnet1D.plan` runs the whole forward as a
-frozen TorchScript graph, built per input shape and rebuilt when a weight changes.
+keep the values (docs/design.md, "CPU speed: workarounds in escnn and PyTorch paths"): small 1-D convolutions and
+upsamplings run as one matrix product (:class:`Conv1d`, :class:`ConvTranspose1d`), and
+:meth:`EquivariantConditionalUnet1D.plan` runs the denoiser as a frozen TorchScript graph, built per input shape and
+rebuilt when a weight changes, on conditioning computed once for all steps.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -45,8 +46,7 @@ def pose_field_type(group: Group, layout: PoseLayout, copies: int = 1) -> enn.Fi
 
 
 def _step_batch(timestep: Tensor | float | int, batch: int, device: torch.device) -> Tensor:
-    """``(batch,)`` diffusion steps from a scalar or a ``(batch,)`` tensor. A tensor passes through (``.to``), so a
-    trace records it as an input rather than a constant."""
+    """``(batch,)`` diffusion steps from a scalar or a ``(batch,)`` tensor."""
     step = timestep.to(device) if torch.is_tensor(timestep) else torch.tensor(timestep, device=device)
     return step.expand(batch) if step.dim() == 0 else step
 
@@ -101,6 +101,34 @@ class Conv1d(nn.Conv1d):
         return super()._conv_forward(input, weight, bias)
 
 
+def conv_transpose1d_as_matmul(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int = 1,
+                               padding: int = 0) -> Tensor:
+    """``F.conv_transpose1d(x, weight, bias, stride, padding)`` as one matrix product and one overlap-add:
+    ``(B, C_in, T)`` x ``(C_in, C_out, k)`` -> ``(B, C_out, (T - 1) stride - 2 padding + k)``. Each input step's
+    ``C_out x k`` contributions come from ``(B T, C_in) @ (C_in, C_out k)``; ``F.fold`` adds the overlapping taps."""
+    batch, channels, length = x.shape
+    out_channels, k = weight.shape[1:]
+    cols = x.transpose(1, 2).reshape(batch * length, channels) @ weight.reshape(channels, out_channels * k)
+    cols = cols.reshape(batch, length, out_channels * k).transpose(1, 2)  # (B, C_out k, T), what fold reads
+    out_length = (length - 1) * stride - 2 * padding + k
+    out = F.fold(cols, (1, out_length), (1, k), padding=(0, padding), stride=(1, stride)).squeeze(2)
+    return out if bias is None else out + bias[:, None]
+
+
+class ConvTranspose1d(nn.ConvTranspose1d):
+    """``nn.ConvTranspose1d`` (same parameters) that runs no-grad CPU calls with at most :data:`GEMM_MAX_ROWS` input
+    positions through :func:`conv_transpose1d_as_matmul`: for the U-Net's two upsamplings that made a frozen denoiser
+    call at batch 1 about 7 % faster than oneDNN's transposed convolutions. With gradients, or with other options than
+    zero padding, no output padding, no dilation and one group, this is ``nn.ConvTranspose1d``."""
+
+    def forward(self, input: Tensor, output_size: list[int] | None = None) -> Tensor:
+        if (torch.is_grad_enabled() or input.device.type != "cpu" or input.dim() != 3 or output_size is not None
+                or self.padding_mode != "zeros" or self.output_padding != (0,) or self.dilation != (1,)
+                or self.groups != 1 or input.shape[0] * input.shape[-1] > GEMM_MAX_ROWS):
+            return super().forward(input, output_size)
+        return conv_transpose1d_as_matmul(input, self.weight, self.bias, self.stride[0], self.padding[0])
+
+
 class SinusoidalPosEmb(nn.Module):
     """``(B,)`` diffusion steps -> ``(B, dim)`` sinusoidal embedding."""
 
@@ -127,7 +155,8 @@ class Conv1dBlock(nn.Sequential):
 
 
 class ConditionalResidualBlock1D(nn.Module):
-    """Two :class:`Conv1dBlock` with FiLM (per-channel scale and bias from ``cond``) after the first; residual."""
+    """Two :class:`Conv1dBlock` with FiLM (per-channel scale and bias, ``cond_encoder(cond)``) after the first;
+    residual."""
 
     def __init__(self, in_ch: int, out_ch: int, cond_dim: int, kernel_size: int = 5, n_groups: int = 8) -> None:
         super().__init__()
@@ -138,10 +167,10 @@ class ConditionalResidualBlock1D(nn.Module):
         self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * out_ch))
         self.residual = Conv1d(in_ch, out_ch, 1) if in_ch != out_ch else nn.Identity()
 
-    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
-        """``x (B, in_ch, T)``, ``cond (B, cond_dim)`` -> ``(B, out_ch, T)``."""
+    def forward(self, x: Tensor, film: Tensor) -> Tensor:
+        """``x (B, in_ch, T)``, ``film (B, 2 out_ch)`` (``cond_encoder`` of the conditioning) -> ``(B, out_ch, T)``."""
         out = self.blocks[0](x)
-        scale, bias = self.cond_encoder(cond).unsqueeze(-1).chunk(2, dim=1)
+        scale, bias = film.unsqueeze(-1).chunk(2, dim=1)
         out = self.blocks[1](scale * out + bias)
         return out + self.residual(x)
 
@@ -150,7 +179,8 @@ class ConditionalUnet1D(nn.Module):
     """FiLM-conditioned 1-D U-Net (Diffusion Policy design): ``(B, T, input_dim)`` -> ``(B, T, input_dim)``.
 
     ``T`` must be divisible by ``2 ** (len(down_dims) - 1)`` (the callers pad). Conditioning vector per sample:
-    ``[step embedding, global_cond]``.
+    ``[step embedding, global_cond]``, which :meth:`condition` turns into every residual block's FiLM scale and bias
+    before :meth:`denoise` reads the sample (a sampler computes them for all its steps at once).
     """
 
     def __init__(
@@ -185,27 +215,42 @@ class ConditionalUnet1D(nn.Module):
         # as in Diffusion Policy: every up level upsamples, and the first level's skip is never read
         for d_in, d_out in reversed(pairs[1:]):
             self.up.append(
-                nn.ModuleList([block(2 * d_out, d_in), block(d_in, d_in), nn.ConvTranspose1d(d_in, d_in, 4, 2, 1)])
+                nn.ModuleList([block(2 * d_out, d_in), block(d_in, d_in), ConvTranspose1d(d_in, d_in, 4, 2, 1)])
             )
         self.final = nn.Sequential(Conv1dBlock(down_dims[0], down_dims[0], kernel_size, n_groups),
                                    Conv1d(down_dims[0], input_dim, 1))
         self.downsampling = 2 ** (len(down_dims) - 1)
 
-    def forward(self, sample: Tensor, timestep: Tensor, global_cond: Tensor) -> Tensor:
-        """``sample (B, T, input_dim)``, ``timestep (B,)``, ``global_cond (B, global_cond_dim)``."""
+    def residual_blocks(self) -> list[ConditionalResidualBlock1D]:
+        """The residual blocks in the order :meth:`denoise` runs them (the order of :meth:`condition`'s columns)."""
+        return [*(res for level in self.down for res in level[:2]), *self.mid, *(res for level in self.up
+                                                                               for res in level[:2])]
+
+    def condition(self, timestep: Tensor, global_cond: Tensor) -> Tensor:
+        """``timestep (B,)``, ``global_cond (B, global_cond_dim)`` -> ``(B, sum of 2 out_ch)``: the FiLM scales and
+        biases of :meth:`residual_blocks`, concatenated."""
         cond = torch.cat([self.step_encoder(timestep), global_cond], dim=-1)
+        return torch.cat([res.cond_encoder(cond) for res in self.residual_blocks()], dim=-1)
+
+    def denoise(self, sample: Tensor, film: Tensor) -> Tensor:
+        """``sample (B, T, input_dim)``, ``film (B, ...)`` from :meth:`condition` -> ``(B, T, input_dim)``."""
+        films = iter(film.split([2 * res.out_ch for res in self.residual_blocks()], dim=-1))
         x = sample.transpose(1, 2)
         skips = []
         for res1, res2, downsample in self.down:
-            x = res2(res1(x, cond), cond)
+            x = res2(res1(x, next(films)), next(films))
             skips.append(x)
             x = downsample(x)
         for res in self.mid:
-            x = res(x, cond)
+            x = res(x, next(films))
         for res1, res2, upsample in self.up:
             x = torch.cat([x, skips.pop()], dim=1)
-            x = upsample(res2(res1(x, cond), cond))
+            x = upsample(res2(res1(x, next(films)), next(films)))
         return self.final(x).transpose(1, 2)
+
+    def forward(self, sample: Tensor, timestep: Tensor, global_cond: Tensor) -> Tensor:
+        """``sample (B, T, input_dim)``, ``timestep (B,)``, ``global_cond (B, global_cond_dim)``."""
+        return self.denoise(sample, self.condition(timestep, global_cond))
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -274,7 +319,7 @@ class EquivariantConditionalUnet1D(nn.Module):
         self.project = Linear(self.act_type, self.pose_type)
         step = self.unet.downsampling
         self.padded_horizon = -(-self.horizon // step) * step
-        self._graphs: dict[tuple, torch.jit.ScriptModule] = {}  # plan()'s frozen graphs, by input shapes
+        self._graphs: dict[tuple, Callable] = {}  # plan()'s frozen graphs, by input shapes
         self._graph_weights: tuple | None = None  # (storage, version) of every parameter and buffer they were built on
         self._weight_slots: list[tuple[dict, str]] | None = None  # where those tensors live, found once per mode
 
@@ -306,7 +351,7 @@ class EquivariantConditionalUnet1D(nn.Module):
 
     def forward(self, sample: Tensor, timestep: Tensor | float | int, cond_poses: Tensor | None,
                 obs_features: Tensor) -> Tensor:
-        """Predict the noise in ``sample``.
+        """Predict the noise in ``sample``: :meth:`denoise` of :meth:`condition`.
 
         Args:
             sample: ``(B, T, layout.dim)`` noisy action chunk (``T == horizon``).
@@ -318,41 +363,57 @@ class EquivariantConditionalUnet1D(nn.Module):
         Returns:
             ``(B, T, layout.dim)``.
         """
+        return self.denoise(sample, self.condition(timestep, cond_poses, obs_features))
+
+    def condition(self, timestep: Tensor | float | int, cond_poses: Tensor | None, obs_features: Tensor) -> Tensor:
+        """What the denoiser reads besides the sample: ``(B N, film_dim)``, every residual block's FiLM scale and
+        bias for each group element's copy (:meth:`ConditionalUnet1D.condition`). Arguments as :meth:`forward`.
+        Under the rotation of :class:`EquivariantConditionalUnet1D` each sample's ``N`` rows are cyclically permuted."""
+        B = obs_features.shape[0]
+        timestep = _step_batch(timestep, B, obs_features.device)
+        cond = [obs_features]
+        if self.lift_cond is not None:
+            poses = cond_poses.reshape(B, self.n_cond_poses * self.layout.dim)
+            cond.append(self.lift_cond(enn.GeometricTensor(poses, self.cond_in_type)).tensor)
+        cond = torch.cat([self._fold(c) for c in cond], dim=-1)  # (B N, obs_fields + cond_fields)
+        return self.unet.condition(timestep.repeat_interleave(self.N), cond)
+
+    def sampling_conditions(self, timesteps: Tensor, cond_poses: Tensor | None, obs_features: Tensor) -> Tensor:
+        """:meth:`condition` for each of a sampler's ``(S,)`` steps, in one batched pass: ``(S, B N, film_dim)``."""
+        S, B = len(timesteps), obs_features.shape[0]
+        repeat = lambda x: x.repeat(S, *(1,) * (x.dim() - 1))  # noqa: E731  (s, b) rows, step-major
+        film = self.condition(timesteps.to(obs_features.device).repeat_interleave(B),
+                              None if cond_poses is None else repeat(cond_poses), repeat(obs_features))
+        return film.reshape(S, B * self.N, -1)
+
+    def denoise(self, sample: Tensor, film: Tensor) -> Tensor:
+        """``sample (B, T, layout.dim)`` and ``film (B N, film_dim)`` from :meth:`condition` -> the predicted noise
+        ``(B, T, layout.dim)``."""
         B, T, D = sample.shape
         if T != self.horizon or D != self.layout.dim:
             raise ValueError(f"sample must be (B, {self.horizon}, {self.layout.dim}), got {tuple(sample.shape)}")
-        timestep = _step_batch(timestep, B, sample.device)
         act = self.lift_action(enn.GeometricTensor(sample.reshape(B * T, D), self.pose_type)).tensor
         act = self._fold(act.reshape(B, T, -1))  # (B N, T, act_fields)
         if self.padded_horizon > T:  # repeat the last step so the stride-2 levels line up, cropped below
             act = F.pad(act.transpose(1, 2), (0, self.padded_horizon - T), mode="replicate").transpose(1, 2)
-        cond = [obs_features]
-        if self.lift_cond is not None:
-            poses = cond_poses.reshape(B, self.n_cond_poses * D)
-            cond.append(self.lift_cond(enn.GeometricTensor(poses, self.cond_in_type)).tensor)
-        cond = torch.cat([self._fold(c) for c in cond], dim=-1)  # (B N, obs_fields + cond_fields)
-        out = self.unet(act, timestep.repeat_interleave(self.N), cond)[:, :T]
+        out = self.unet.denoise(act, film)[:, :T]
         out = self._unfold(out).reshape(B * T, -1)
         return self.project(enn.GeometricTensor(out, self.act_type)).tensor.reshape(B, T, D)
 
-    def plan(self, sample: Tensor, timestep: Tensor | float | int, cond_poses: Tensor | None,
-             obs_features: Tensor) -> Tensor:
-        """:meth:`forward` for sampling: in eval mode without gradients, a frozen TorchScript graph of it.
+    def plan(self, sample: Tensor, film: Tensor) -> Tensor:
+        """:meth:`denoise` for sampling: in eval mode without gradients, a frozen TorchScript graph of it.
 
         A chunk calls the denoiser ten or more times on the same shapes, and on a CPU the eager forward's Python
-        (about 300 module and tensor calls) costs a third of each call. The graph is traced once per input shape and
-        rebuilt when any parameter or buffer changes (storage or version counter: optimizer steps, EMA updates,
-        ``load_state_dict``, ``.to()``); its values are :meth:`forward`'s to float rounding. In train mode, with
-        gradients enabled or under autocast (a trace would freeze autocast's casts into the graph) this is
-        :meth:`forward`. Shapes and symmetry as :meth:`forward`.
+        (about 300 module and tensor calls) costs a third of each call; the conditioning, the same at every step but
+        for the step's embedding, comes in precomputed (:meth:`sampling_conditions`). The graph is traced once per
+        input shape and rebuilt when any parameter or buffer changes (storage or version counter: optimizer steps,
+        EMA updates, ``load_state_dict``, ``.to()``); its values are :meth:`denoise`'s to float rounding. In train
+        mode, with gradients enabled or under autocast (a trace would freeze autocast's casts into the graph) this
+        is :meth:`denoise`. Shapes and symmetry as :meth:`denoise`.
         """
         if self.training or torch.is_grad_enabled() or torch.is_autocast_enabled(sample.device.type):
-            return self(sample, timestep, cond_poses, obs_features)
-        B = sample.shape[0]
-        timestep = _step_batch(timestep, B, sample.device)
-        if cond_poses is None:
-            cond_poses = sample.new_zeros(B, 0, self.layout.dim)
-        inputs = (sample, timestep, cond_poses, obs_features)
+            return self.denoise(sample, film)
+        inputs = (sample, film)
         weights = self._weight_signature()
         if weights != self._graph_weights:
             self._graphs, self._graph_weights = {}, weights
@@ -360,5 +421,6 @@ class EquivariantConditionalUnet1D(nn.Module):
         if key not in self._graphs:
             with warnings.catch_warnings():  # the shape checks the tracer warns about are what the key fixes
                 warnings.simplefilter("ignore", torch.jit.TracerWarning)
-                self._graphs[key] = torch.jit.freeze(torch.jit.trace(self, inputs, check_trace=False))
+                graph = torch.jit.trace_module(self, {"denoise": inputs}, check_trace=False)
+                self._graphs[key] = torch.jit.freeze(graph, preserved_attrs=["denoise"]).denoise
         return self._graphs[key](*inputs)

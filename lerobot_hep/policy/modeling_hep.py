@@ -552,8 +552,9 @@ class HEPModel(nn.Module):
         shape = (cloud.shape[0], c.horizon, c.layout.dim)
         sample = noise.to(cloud) if noise is not None else torch.randn(shape, device=cloud.device, dtype=cloud.dtype)
         self.noise_scheduler.set_timesteps(c.num_inference_steps or c.num_train_timesteps)
-        for t in self.noise_scheduler.timesteps:
-            steps = torch.full((shape[0],), int(t), device=cloud.device, dtype=torch.long)
-            pred = self.denoiser.plan(sample, steps, cond_poses, obs_features)
+        timesteps = self.noise_scheduler.timesteps
+        films = self.denoiser.sampling_conditions(timesteps.long(), cond_poses, obs_features)
+        for t, film in zip(timesteps, films, strict=True):
+            pred = self.denoiser.plan(sample, film)
             sample = self.noise_scheduler.step(pred, t, sample).prev_sample
         return self.from_low_frame(sample, origin), keypose

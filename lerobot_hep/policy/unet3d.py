@@ -117,8 +117,8 @@ class EquivariantUNet3D(nn.Module):
     """``C_N``-equivariant 3-D U-Net: feature grid -> invariant per-voxel logits (the high-level heatmap).
 
     Encoder: :func:`down_blocks`. Decoder per level: trilinear ``R3Upsampling`` x2 (nearest is not equivariant),
-    concatenation with the skip (``tensor_directsum``), :func:`conv_block`. Head: ``GroupPooling`` (max over each
-    regular field: invariant) and a 1x1x1 conv to one scalar field.
+    concatenation with the skip (the direct sum of their field types), :func:`conv_block`. Head: ``GroupPooling``
+    (max over each regular field: invariant) and a 1x1x1 conv to one scalar field.
 
     Symmetry: rotating the input by 90 degrees (``GeometricTensor.transform``) rotates the logit grid the same way:
     ``unet(rot(x)) == torch.rot90(unet(x), 1, dims=(1, 2))`` for a +90 degree (x -> y) rotation.
@@ -170,7 +170,9 @@ class EquivariantUNet3D(nn.Module):
             x = block(x)
             skips.append(x)
         for sampler, block, skip in zip(self.up_samplers, self.up, reversed(skips[:-1]), strict=True):
-            x = block(enn.tensor_directsum([sampler(x), skip]))
+            # the concatenation's type is built once, in block.in_type: enn.tensor_directsum builds and compares a
+            # new FieldType per call (7 % of the high level's time at batch 1)
+            x = block(enn.GeometricTensor(torch.cat([sampler(x).tensor, skip.tensor], dim=1), block.in_type))
         logits = self.head(self.pool(x)).tensor[:, 0]
         return escnn_grid_to_xyz(logits).contiguous()
 

@@ -12,8 +12,10 @@ from lerobot_hep.policy.denoiser import (
     GEMM_MAX_ROWS,
     ConditionalUnet1D,
     Conv1d,
+    ConvTranspose1d,
     EquivariantConditionalUnet1D,
     conv1d_as_matmul,
+    conv_transpose1d_as_matmul,
 )
 from lerobot_hep.policy.geometry import POSE10, XYZ_GRIPPER
 
@@ -146,6 +148,32 @@ def test_conv1d_module_agrees_on_both_paths(box):
         assert box.rel_err(fast, conv(x).detach()) < 1e-5
 
 
+@pytest.mark.parametrize("cin,cout,k,stride,pad,length", [(8, 8, 4, 2, 1, 5), (16, 8, 4, 2, 1, 10), (6, 4, 3, 1, 0, 7),
+                                                     (4, 6, 5, 3, 2, 4)])
+@pytest.mark.parametrize("bias", [True, False])
+def test_conv_transpose1d_as_matmul_is_conv_transpose1d(box, cin, cout, k, stride, pad, length, bias):
+    g = torch.Generator().manual_seed(0)
+    x, w = torch.randn(4, cin, length, generator=g), torch.randn(cin, cout, k, generator=g)
+    b = torch.randn(cout, generator=g) if bias else None
+    expect = F.conv_transpose1d(x, w, b, stride, pad)
+    got = conv_transpose1d_as_matmul(x, w, b, stride, pad)
+    assert got.shape == expect.shape and box.rel_err(got, expect) < 1e-5
+    # the check can fail: taps overlapped the other way round
+    assert box.rel_err(conv_transpose1d_as_matmul(x, w.flip(-1), b, stride, pad), expect) > 0.1
+
+
+def test_conv_transpose1d_module_agrees_on_both_paths(box):
+    """No grad and few rows: the matrix product; many rows or gradients: nn.ConvTranspose1d. Same values."""
+    up = ConvTranspose1d(8, 8, 4, 2, 1)
+    for batch in (4, GEMM_MAX_ROWS):
+        x = torch.randn(batch, 8, 10)
+        with torch.no_grad():
+            fast = up(x)
+        assert fast.shape == (batch, 8, 20)
+        assert box.rel_err(fast, F.conv_transpose1d(x, up.weight, up.bias, 2, 1)) < 1e-5
+        assert box.rel_err(fast, up(x).detach()) < 1e-5
+
+
 @pytest.mark.parametrize("choice", [0, 1])
 def test_conv1d_training_paths_give_autograd_values(box, monkeypatch, choice):
     """With gradients, the timed choice (forced here: 0 oneDNN, 1 the matrix product) gives nn.Conv1d's output and
@@ -162,6 +190,10 @@ def test_conv1d_training_paths_give_autograd_values(box, monkeypatch, choice):
         assert box.rel_err(a, b) < 1e-5, name
 
 
+def _plan(model, sample, t, cond, obs):
+    return model.plan(sample, model.condition(t, cond, obs))
+
+
 def test_plan_is_forward_on_the_training_path(box):
     """The frozen graph gives the eager, gradient-enabled forward's values, for every step (an input, not a constant)
     and every cached shape."""
@@ -169,13 +201,28 @@ def test_plan_is_forward_on_the_training_path(box):
     sample, t, cond, obs = _inputs(4)
     for step in (t, torch.tensor([5, 50, 90])):
         with torch.no_grad():
-            planned = model.plan(sample, step, cond, obs)
+            planned = _plan(model, sample, step, cond, obs)
         assert box.rel_err(planned, model(sample, step, cond, obs).detach()) < 1e-5
     assert len(model._graphs) == 1
     with torch.no_grad():
-        single = model.plan(sample[:1], 17, cond[:1], obs[:1])
+        single = _plan(model, sample[:1], 17, cond[:1], obs[:1])
     assert len(model._graphs) == 2
     assert box.rel_err(single, model(sample[:1], 17, cond[:1], obs[:1]).detach()) < 1e-5
+
+
+@pytest.mark.parametrize("n_cond", [3, 0])
+def test_sampling_conditions_are_each_steps_condition(box, n_cond):
+    """One batched pass over a sampler's steps gives each step's conditioning, in the sampler's order."""
+    model = _model(4, n_cond=n_cond)
+    sample, _, cond, obs = _inputs(4, n_cond=n_cond)
+    cond = cond if n_cond else None
+    steps = torch.tensor([90, 50, 5])
+    with torch.no_grad():
+        films = model.sampling_conditions(steps, cond, obs)
+        assert films.shape[:2] == (3, 3 * 4)
+        for step, film in zip(steps, films, strict=True):
+            assert box.rel_err(film, model.condition(step, cond, obs)) < 1e-5
+        assert box.rel_err(films[0], films[1]) > 1e-3  # the step reaches the conditioning
 
 
 def test_plan_follows_weight_changes(box):
@@ -184,25 +231,25 @@ def test_plan_follows_weight_changes(box):
     model = _model(4)
     sample, t, cond, obs = _inputs(4)
     with torch.no_grad():
-        before = model.plan(sample, t, cond, obs)
+        before = _plan(model, sample, t, cond, obs)
         next(model.unet.parameters()).add_(0.5)
-        after = model.plan(sample, t, cond, obs)
+        after = _plan(model, sample, t, cond, obs)
         assert box.rel_err(after, before) > 1e-3
         assert box.rel_err(after, model(sample, t, cond, obs)) < 1e-5
         torch._foreach_lerp_(list(model.parameters()), [torch.zeros_like(p) for p in model.parameters()], 0.1)
-        assert box.rel_err(model.plan(sample, t, cond, obs), model(sample, t, cond, obs)) < 1e-5
+        assert box.rel_err(_plan(model, sample, t, cond, obs), model(sample, t, cond, obs)) < 1e-5
         other = _model(4, mode="train")
         torch._foreach_mul_(list(other.parameters()), 1.5)
         other.eval()  # escnn expands its eval-mode filters, which the eval-mode state dict carries
         model.load_state_dict(other.state_dict())
-        assert box.rel_err(model.plan(sample, t, cond, obs), other(sample, t, cond, obs)) < 1e-5
+        assert box.rel_err(_plan(model, sample, t, cond, obs), other(sample, t, cond, obs)) < 1e-5
 
 
 def test_plan_without_condition_poses_and_in_train_mode(box):
     model = _model(4, n_cond=0)
     sample, t, _, obs = _inputs(4)
     with torch.no_grad():
-        assert box.rel_err(model.plan(sample, t, None, obs), model(sample, t, None, obs)) < 1e-5
+        assert box.rel_err(_plan(model, sample, t, None, obs), model(sample, t, None, obs)) < 1e-5
         model.train()
-        model.plan(sample, t, None, obs)
+        _plan(model, sample, t, None, obs)
     assert len(model._graphs) == 1  # train mode runs the eager forward (no new graph)
