@@ -57,6 +57,12 @@ def _step_batch(timestep: Tensor | float | int, batch: int, device: torch.device
 GEMM_MAX_ROWS = 256  # output positions (batch x length) up to which a no-grad CPU conv1d runs as one matrix product
 
 
+def _needs_grad(input: Tensor, weight: Tensor) -> bool:
+    """Whether autograd records this call: gradients on and the input or the weight requires one (a frozen model
+    called outside ``no_grad`` takes the no-grad paths)."""
+    return torch.is_grad_enabled() and (input.requires_grad or weight.requires_grad)
+
+
 def conv1d_as_matmul(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int = 1, padding: int = 0) -> Tensor:
     """``F.conv1d(x, weight, bias, stride, padding)`` as one matrix product: ``(B, C_in, T)`` x ``(C_out, C_in, k)``
     -> ``(B, C_out, T')``. The ``k`` taps are unfolded into the channels, ``(B T', C_in k) @ (C_in k, C_out)``."""
@@ -86,7 +92,7 @@ class Conv1d(nn.Conv1d):
         if (input.device.type != "cpu" or input.dim() != 3 or self.padding_mode != "zeros" or self.dilation != (1,)
                 or self.groups != 1):
             return super()._conv_forward(input, weight, bias)
-        if not torch.is_grad_enabled():
+        if not _needs_grad(input, weight):
             rows = input.shape[0] * ((input.shape[-1] + 2 * pad - k) // stride + 1)
             if rows > GEMM_MAX_ROWS:
                 return super()._conv_forward(input, weight, bias)
@@ -122,7 +128,7 @@ class ConvTranspose1d(nn.ConvTranspose1d):
     zero padding, no output padding, no dilation and one group, this is ``nn.ConvTranspose1d``."""
 
     def forward(self, input: Tensor, output_size: list[int] | None = None) -> Tensor:
-        if (torch.is_grad_enabled() or input.device.type != "cpu" or input.dim() != 3 or output_size is not None
+        if (_needs_grad(input, self.weight) or input.device.type != "cpu" or input.dim() != 3 or output_size is not None
                 or self.padding_mode != "zeros" or self.output_padding != (0,) or self.dilation != (1,)
                 or self.groups != 1 or input.shape[0] * input.shape[-1] > GEMM_MAX_ROWS):
             return super().forward(input, output_size)

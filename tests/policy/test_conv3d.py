@@ -49,6 +49,24 @@ def test_the_backward_choice_is_timed_once_per_shape(monkeypatch):
     assert set(kernel_timing._CHOICES.values()) <= set(range(len(TRAINING_KERNELS)))
 
 
+@pytest.mark.parametrize("layer", ["conv3d", "conv1d"])
+def test_a_frozen_layer_runs_with_gradients_enabled(monkeypatch, layer):
+    """Gradients on, but nothing requires one (a loaded policy with frozen weights, called outside no_grad): the
+    no-grad path, with nothing to time (the timing runs backward passes); the output is the plain convolution's."""
+    from lerobot_hep.policy.denoiser import Conv1d
+
+    monkeypatch.setattr(kernel_timing, "_CHOICES", {})
+    if layer == "conv3d":
+        x, weight, bias = torch.randn(2, 4, 6, 6, 6), torch.randn(3, 4, 3, 3, 3), torch.randn(3)
+        out, expect = conv3d(x, weight, bias, 1), F.conv3d(x, weight, bias, padding=1)
+    else:
+        conv = Conv1d(8, 16, 5, padding=2).requires_grad_(False)
+        x = torch.randn(4, 8, 10)
+        out, expect = conv(x), F.conv1d(x, conv.weight, conv.bias, padding=2)
+    assert torch.is_grad_enabled() and not out.requires_grad and not kernel_timing._CHOICES
+    assert torch.allclose(out, expect, atol=1e-5)
+
+
 def test_timing_a_shape_leaves_the_random_stream_alone(monkeypatch):
     """The candidates' random inputs come from a fork of the generator: a seeded run's draws do not depend on
     whether its first step timed a shape."""
