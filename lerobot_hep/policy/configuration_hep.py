@@ -7,7 +7,7 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
 gradient clipping, the warm-up + cosine schedule, the keypose head's training (``keypose_logit_scale``,
-``keypose_target_sigma``, ``keypose_gripper_input``, ``keypose_reached_radius``;
+``keypose_target_sigma``, ``keypose_gripper_input``;
 ``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
 measured both) and noise on the keypose the low level trains around (``low_level_keypose_noise``, off:
@@ -124,7 +124,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_logit_scale: float = 10.0  # fixed gain on the head's logits: AdamW moves them 10x faster (1: plain head)
     keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
     keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
-    keypose_reached_radius: float = 0.0  # planning: an argmax this near (m) an arm at rest is reached; plan beyond it
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
@@ -223,12 +222,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"keypose_logit_scale must be > 0, got {self.keypose_logit_scale}")
         if self.keypose_target_sigma < 0:
             raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
-        if self.keypose_reached_radius < 0:
-            raise ValueError(f"keypose_reached_radius must be >= 0 (0: plan the argmax as it is), "
-                             f"got {self.keypose_reached_radius}")
-        if self.keypose_reached_radius > 0 and self.n_state_history < 2:
-            raise ValueError("keypose_reached_radius tells an arm at rest by its last step: n_state_history >= 2, "
-                             f"got {self.n_state_history}")
         if self.low_level_keypose_noise < 0:
             raise ValueError(f"low_level_keypose_noise must be >= 0 (0: the exact keypose), "
                              f"got {self.low_level_keypose_noise}")

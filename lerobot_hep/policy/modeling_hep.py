@@ -134,7 +134,7 @@ class HEPPolicy(PreTrainedPolicy):
         """
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
         logits = planner.keypose_logits(cloud, states)
-        keypose = planner.plan_keypose(logits, states)
+        keypose = planner.keypose(logits)
         actions, _ = planner.generate(cloud, states, noise=noise, keypose=keypose)
         self._last_keypose_logits, self.last_keypose = logits, keypose
         return actions[:, : self.config.n_action_steps]
@@ -417,34 +417,6 @@ class HEPModel(nn.Module):
         centres = voxel_center(clamped, self.workspace_min, self.workspace_max, g)
         return (weights * centres).sum(1)
 
-    def plan_keypose(self, logits: Tensor, states: Tensor) -> Tensor:
-        """``(B, G, G, G)`` logits, ``(B, n_state_history, D)`` states -> ``(B, 3)`` the t_high a chunk is planned from.
-
-        :meth:`keypose` of the logits; with ``keypose_reached_radius > 0``, where the arm is at rest (its last step
-        shorter than ``keyframe_still_tolerance``) within that radius of the argmax, that keyframe counts as reached
-        and the best keypose beyond the radius is planned instead. A closed-loop label is the keyframe strictly after
-        a step, yet the cloud of an arm just arrived at one looks like that of an arm about to arrive, so the high
-        level can keep pointing at where the arm already rests and stall it there. Distances and speeds only enter:
-        T(3) x SO(2) equivariant like :meth:`keypose`.
-        """
-        keypose, c = self.keypose(logits), self.config
-        if c.keypose_reached_radius <= 0:
-            return keypose
-        here = states[:, -1, :3].to(keypose)
-        at_rest = (here - states[:, -2, :3]).norm(dim=-1) < c.keyframe_still_tolerance
-        reached = at_rest & ((keypose - here).norm(dim=-1) <= c.keypose_reached_radius)
-        if not bool(reached.any()):
-            return keypose
-        near = (self.voxel_centres().unsqueeze(0) - here.unsqueeze(1)).norm(dim=-1) <= c.keypose_reached_radius
-        beyond = self.keypose(logits.flatten(1).masked_fill(near, float("-inf")).view_as(logits))
-        return torch.where(reached.unsqueeze(-1), beyond, keypose)
-
-    def voxel_centres(self) -> Tensor:
-        """``(G ** 3, 3)`` centres of the workspace grid's voxels, in the order of the flattened logits."""
-        axis = torch.arange(self.config.grid_size, device=self.workspace_min.device)
-        index = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
-        return voxel_center(index, self.workspace_min, self.workspace_max, self.config.grid_size)
-
     # --- low level -----------------------------------------------------------------------------------------------
     def frame_origin(self, keypose: Tensor) -> Tensor:
         """``(B, 3)`` origin of the low level's frame: the keypose, or the workspace centre without Frame Transfer."""
@@ -500,9 +472,13 @@ class HEPModel(nn.Module):
         if c.keypose_target_sigma <= 0:
             index = voxel_index(keypose, self.workspace_min, self.workspace_max, g)
             return (index[:, 0] * g + index[:, 1]) * g + index[:, 2]
+        axis = torch.arange(g, device=keypose.device)
+        centres = voxel_center(
+            torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3),
+            self.workspace_min, self.workspace_max, g,
+        )
         size = (self.workspace_max - self.workspace_min) / g
-        # (B, G^3) squared distances in voxels
-        d2 = (((self.voxel_centres().unsqueeze(0) - keypose.unsqueeze(1)) / size) ** 2).sum(-1)
+        d2 = (((centres.unsqueeze(0) - keypose.unsqueeze(1)) / size) ** 2).sum(-1)  # (B, G^3) squared voxel distance
         return (-d2 / (2 * c.keypose_target_sigma**2)).softmax(-1)
 
     def low_level_loss(self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor) -> Tensor:

@@ -372,59 +372,6 @@ def test_gripper_input_changes_the_heatmap_and_keeps_it_equivariant():
     assert relative_error(rotated, torch.rot90(base, 1, dims=(1, 2))) < 1e-4
 
 
-def poses_at(position, steps=3):
-    """``(1, steps, 10)`` pose10 states at ``position`` (identity rotation, open gripper): an arm at rest."""
-    states = torch.zeros(1, steps, 10)
-    states[..., :3], states[..., 3], states[..., 7] = position, 1.0, 1.0
-    return states
-
-
-def test_a_keypose_reached_by_an_arm_at_rest_is_planned_past():
-    policy = HEPPolicy(make_config(keypose_reached_radius=0.03)).eval()
-    model, g = policy.model, policy.config.grid_size
-    centres = model.voxel_centres()
-    flat = lambda i, j, k: (i * g + j) * g + k  # noqa: E731
-    here, other = flat(9, 6, 3), flat(4, 11, 8)
-    logits = torch.full((1, g**3), -5.0)
-    logits[0, here], logits[0, other] = 5.0, 3.0
-    logits = logits.view(1, g, g, g)
-    at_rest = poses_at(centres[here] + torch.tensor([0.004, -0.003, 0.002]))
-    moving = at_rest.clone()
-    moving[:, :2, 0] -= torch.tensor([[0.02, 0.01]])  # 1 cm per step: arriving, not arrived
-    assert (model.keypose(logits)[0] - centres[here]).norm() < 1e-3
-    assert (model.plan_keypose(logits, at_rest)[0] - centres[other]).norm() < 1e-3  # the next-best, beyond 3 cm
-    assert (model.plan_keypose(logits, moving)[0] - centres[here]).norm() < 1e-3
-    off = HEPPolicy(make_config()).eval().model
-    assert (off.plan_keypose(logits, at_rest)[0] - centres[here]).norm() < 1e-3
-    # equivariant: rotating the arm and the logit grid a quarter turn rotates the planned keypose
-    planned = model.plan_keypose(logits, at_rest)
-    rotated = model.plan_keypose(torch.rot90(logits, 1, dims=(1, 2)), rotate_about_center(at_rest, 1))
-    torch.testing.assert_close(rotated, rotate_about_center(poses_at(planned), 1)[:, 0, :3], atol=1e-5, rtol=0)
-    assert (rotated - planned).norm() > 0.05  # not vacuous: the keypose moved
-    with pytest.raises(ValueError, match="keypose_reached_radius must be >= 0"):
-        make_config(keypose_reached_radius=-0.01)
-    with pytest.raises(ValueError, match="n_state_history >= 2, got 1"):
-        make_config(keypose_reached_radius=0.03, n_state_history=1)
-
-
-def test_predict_action_chunk_plans_past_a_keypose_the_arm_rests_at():
-    torch.manual_seed(0)
-    policies = [HEPPolicy(make_config(keypose_reached_radius=r)) for r in (0.0, 0.03)]
-    torch.nn.init.normal_(policies[0].model.high_unet.head.weights)  # the zero-initialised head: a flat heatmap
-    policies[1].load_state_dict(policies[0].state_dict())
-    cloud, _ = block_scenes(seeds=(0,))
-    planned = []
-    for policy in policies:
-        policy.eval()
-        torch.manual_seed(0)
-        argmax = policy.predict_keypose({"observation.point_cloud": cloud, "observation.state": poses_at(CENTER)})
-        torch.manual_seed(0)
-        policy.predict_action_chunk({"observation.point_cloud": cloud, "observation.state": poses_at(argmax)})
-        planned.append(policy.last_keypose)
-    assert (planned[0] - argmax).norm() < 1e-6  # without the radius: the argmax where the arm rests
-    assert (planned[1] - argmax).norm() > 0.03  # with it: beyond the radius
-
-
 def test_version_0_1_checkpoints_are_refused_with_their_version():
     policy = HEPPolicy(make_config())
     state = policy.state_dict()
