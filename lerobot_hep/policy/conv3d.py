@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from escnn import nn as enn
 from torch import Tensor
 
-from .kernel_timing import fastest, random_like, signature
+from .kernel_timing import fastest, needs_grad, random_like, signature
 from .mixed_precision import Float32Expansion
 
 
@@ -103,7 +103,7 @@ def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int |
     """
     pad = (padding,) * 3 if isinstance(padding, int) else tuple(padding)
     if x.device.type == "cpu" and not torch.is_autocast_enabled("cpu"):
-        if torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad):
+        if needs_grad(x, weight):
             return TRAINING_KERNELS[training_kernel(x, weight, bias, pad)](x, weight, bias, pad)
         if x.dtype == torch.float32 and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled:
             return torch.mkldnn_convolution(x, weight, bias, pad, (1, 1, 1), (1, 1, 1), 1)

@@ -31,7 +31,7 @@ from escnn.group import Group
 from torch import Tensor, nn
 
 from .geometry import PoseLayout
-from .kernel_timing import fastest, random_like, signature
+from .kernel_timing import fastest, needs_grad, random_like, signature
 from .mixed_precision import Linear
 from .stacked_voxel import check_group_order, planar_vector_reps
 
@@ -55,12 +55,6 @@ def _step_batch(timestep: Tensor | float | int, batch: int, device: torch.device
 # Diffusion Policy's conditional 1-D U-Net (Chi et al. 2023), written out (not imported from lerobot).
 
 GEMM_MAX_ROWS = 256  # output positions (batch x length) up to which a no-grad CPU conv1d runs as one matrix product
-
-
-def _needs_grad(input: Tensor, weight: Tensor) -> bool:
-    """Whether autograd records this call: gradients on and the input or the weight requires one (a frozen model
-    called outside ``no_grad`` takes the no-grad paths)."""
-    return torch.is_grad_enabled() and (input.requires_grad or weight.requires_grad)
 
 
 def conv1d_as_matmul(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int = 1, padding: int = 0) -> Tensor:
@@ -92,7 +86,7 @@ class Conv1d(nn.Conv1d):
         if (input.device.type != "cpu" or input.dim() != 3 or self.padding_mode != "zeros" or self.dilation != (1,)
                 or self.groups != 1):
             return super()._conv_forward(input, weight, bias)
-        if not _needs_grad(input, weight):
+        if not needs_grad(input, weight):
             rows = input.shape[0] * ((input.shape[-1] + 2 * pad - k) // stride + 1)
             if rows > GEMM_MAX_ROWS:
                 return super()._conv_forward(input, weight, bias)
@@ -128,7 +122,7 @@ class ConvTranspose1d(nn.ConvTranspose1d):
     zero padding, no output padding, no dilation and one group, this is ``nn.ConvTranspose1d``."""
 
     def forward(self, input: Tensor, output_size: list[int] | None = None) -> Tensor:
-        if (_needs_grad(input, self.weight) or input.device.type != "cpu" or input.dim() != 3 or output_size is not None
+        if (needs_grad(input, self.weight) or input.device.type != "cpu" or input.dim() != 3 or output_size is not None
                 or self.padding_mode != "zeros" or self.output_padding != (0,) or self.dilation != (1,)
                 or self.groups != 1 or input.shape[0] * input.shape[-1] > GEMM_MAX_ROWS):
             return super().forward(input, output_size)
@@ -226,6 +220,7 @@ class ConditionalUnet1D(nn.Module):
         self.final = nn.Sequential(Conv1dBlock(down_dims[0], down_dims[0], kernel_size, n_groups),
                                    Conv1d(down_dims[0], input_dim, 1))
         self.downsampling = 2 ** (len(down_dims) - 1)
+        self.film_widths = [2 * res.out_ch for res in self.residual_blocks()]  # condition()'s columns, per block
 
     def residual_blocks(self) -> list[ConditionalResidualBlock1D]:
         """The residual blocks in the order :meth:`denoise` runs them (the order of :meth:`condition`'s columns)."""
@@ -240,7 +235,7 @@ class ConditionalUnet1D(nn.Module):
 
     def denoise(self, sample: Tensor, film: Tensor) -> Tensor:
         """``sample (B, T, input_dim)``, ``film (B, ...)`` from :meth:`condition` -> ``(B, T, input_dim)``."""
-        films = iter(film.split([2 * res.out_ch for res in self.residual_blocks()], dim=-1))
+        films = iter(film.split(self.film_widths, dim=-1))
         x = sample.transpose(1, 2)
         skips = []
         for res1, res2, downsample in self.down:

@@ -19,6 +19,15 @@ from torch import Tensor
 _CHOICES: dict[tuple, int] = {}  # (key..., cpu autocast on) -> index of the fastest candidate
 
 
+def needs_grad(input: Tensor, weight: Tensor) -> bool:
+    """Whether autograd records a call on ``input`` and ``weight``: gradients are on and one of them requires one.
+
+    Only such calls have a backward pass worth timing; a frozen model (the EMA that plans) called with gradients
+    enabled takes the no-grad kernels.
+    """
+    return torch.is_grad_enabled() and (input.requires_grad or weight.requires_grad)
+
+
 def fastest(key: tuple, make_candidates: Callable[[], Sequence[Callable[[], Tensor]]]) -> int:
     """Index of the fastest of ``make_candidates()`` for ``key`` (shapes, dtypes and flags of one call).
 

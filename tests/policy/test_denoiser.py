@@ -120,58 +120,42 @@ def test_plain_unet_shapes():
     assert unet(torch.randn(2, 12, 8), torch.tensor([1, 2]), torch.randn(2, 5)).shape == (2, 12, 8)
 
 
-@pytest.mark.parametrize("cin,cout,k,stride,pad,length", [
-    (8, 16, 5, 1, 2, 20), (16, 16, 3, 2, 1, 10), (12, 6, 1, 1, 0, 5), (4, 4, 3, 2, 1, 7),
+@pytest.mark.parametrize("transposed,cin,cout,k,stride,pad,length", [
+    (False, 8, 16, 5, 1, 2, 20), (False, 16, 16, 3, 2, 1, 10), (False, 12, 6, 1, 1, 0, 5), (False, 4, 4, 3, 2, 1, 7),
+    (True, 8, 8, 4, 2, 1, 5), (True, 16, 8, 4, 2, 1, 10), (True, 6, 4, 3, 1, 0, 7), (True, 4, 6, 5, 3, 2, 4),
 ])
 @pytest.mark.parametrize("bias", [True, False])
-def test_conv1d_as_matmul_is_conv1d(box, cin, cout, k, stride, pad, length, bias):
+def test_conv_as_matmul_is_the_torch_convolution(box, transposed, cin, cout, k, stride, pad, length, bias):
+    ours, torchs = ((conv_transpose1d_as_matmul, F.conv_transpose1d) if transposed else (conv1d_as_matmul, F.conv1d))
     g = torch.Generator().manual_seed(0)
-    x, w = torch.randn(4, cin, length, generator=g), torch.randn(cout, cin, k, generator=g)
+    x = torch.randn(4, cin, length, generator=g)
+    w = torch.randn(*((cin, cout) if transposed else (cout, cin)), k, generator=g)
     b = torch.randn(cout, generator=g) if bias else None
-    expect = F.conv1d(x, w, b, stride, pad)
-    got = conv1d_as_matmul(x, w, b, stride, pad)
+    expect = torchs(x, w, b, stride, pad)
+    got = ours(x, w, b, stride, pad)
     assert got.shape == expect.shape and box.rel_err(got, expect) < 1e-5
-    # the check can fail: input channels or taps in the wrong order
-    assert box.rel_err(conv1d_as_matmul(x, w.roll(1, 1), b, stride, pad), expect) > 0.1
+    # the check can fail: taps in the wrong order (or overlapped the other way round), input channels mixed up
     if k > 1:
-        assert box.rel_err(conv1d_as_matmul(x, w.flip(-1), b, stride, pad), expect) > 0.1
+        assert box.rel_err(ours(x, w.flip(-1), b, stride, pad), expect) > 0.1
+    if not transposed:
+        assert box.rel_err(ours(x, w.roll(1, 1), b, stride, pad), expect) > 0.1
 
 
-def test_conv1d_module_agrees_on_both_paths(box):
-    """No grad and few rows: the matrix product; many rows: nn.Conv1d. Same values."""
-    conv = Conv1d(8, 16, 5, padding=2)
-    for batch in (4, GEMM_MAX_ROWS):  # 4 * 20 rows, then over the limit
-        x = torch.randn(batch, 8, 20)
+@pytest.mark.parametrize("transposed", [False, True])
+def test_conv_module_agrees_on_both_paths(box, transposed):
+    """No grad and few rows: the matrix product; many rows: nn.Conv1d / nn.ConvTranspose1d. Same values."""
+    if transposed:
+        conv, length, reference = ConvTranspose1d(8, 8, 4, 2, 1), 10, lambda x: F.conv_transpose1d(
+            x, conv.weight, conv.bias, 2, 1)
+    else:
+        conv, length, reference = Conv1d(8, 16, 5, padding=2), 20, lambda x: F.conv1d(
+            x, conv.weight, conv.bias, padding=2)
+    for batch in (4, GEMM_MAX_ROWS):  # few rows, then over the limit
+        x = torch.randn(batch, 8, length)
         with torch.no_grad():
             fast = conv(x)
-        assert box.rel_err(fast, F.conv1d(x, conv.weight, conv.bias, padding=2)) < 1e-5
+        assert box.rel_err(fast, reference(x)) < 1e-5
         assert box.rel_err(fast, conv(x).detach()) < 1e-5
-
-
-@pytest.mark.parametrize("cin,cout,k,stride,pad,length", [(8, 8, 4, 2, 1, 5), (16, 8, 4, 2, 1, 10), (6, 4, 3, 1, 0, 7),
-                                                     (4, 6, 5, 3, 2, 4)])
-@pytest.mark.parametrize("bias", [True, False])
-def test_conv_transpose1d_as_matmul_is_conv_transpose1d(box, cin, cout, k, stride, pad, length, bias):
-    g = torch.Generator().manual_seed(0)
-    x, w = torch.randn(4, cin, length, generator=g), torch.randn(cin, cout, k, generator=g)
-    b = torch.randn(cout, generator=g) if bias else None
-    expect = F.conv_transpose1d(x, w, b, stride, pad)
-    got = conv_transpose1d_as_matmul(x, w, b, stride, pad)
-    assert got.shape == expect.shape and box.rel_err(got, expect) < 1e-5
-    # the check can fail: taps overlapped the other way round
-    assert box.rel_err(conv_transpose1d_as_matmul(x, w.flip(-1), b, stride, pad), expect) > 0.1
-
-
-def test_conv_transpose1d_module_agrees_on_both_paths(box):
-    """No grad and few rows: the matrix product; many rows or gradients: nn.ConvTranspose1d. Same values."""
-    up = ConvTranspose1d(8, 8, 4, 2, 1)
-    for batch in (4, GEMM_MAX_ROWS):
-        x = torch.randn(batch, 8, 10)
-        with torch.no_grad():
-            fast = up(x)
-        assert fast.shape == (batch, 8, 20)
-        assert box.rel_err(fast, F.conv_transpose1d(x, up.weight, up.bias, 2, 1)) < 1e-5
-        assert box.rel_err(fast, up(x).detach()) < 1e-5
 
 
 @pytest.mark.parametrize("choice", [0, 1])

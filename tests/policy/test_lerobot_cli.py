@@ -2,6 +2,8 @@
 
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -63,13 +65,24 @@ def test_two_process_training_through_accelerate(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
     accelerate = Path(sys.executable).with_name("accelerate")
-    proc = subprocess.run(
+    with socket.socket() as probe:  # a free rendezvous port: 29500 may be held by another run on this machine
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    # its own process group, so that a timeout or a failure takes both ranks down with the launcher
+    proc = subprocess.Popen(
         [str(accelerate), "launch", "--multi_gpu", "--num_processes=2", "--num_machines=1", "--mixed_precision=no",
-         "--dynamo_backend=no", str(LEROBOT_TRAIN), f"--config_path={config}", "--dataset.repo_id=local/hep_synthetic",
-         f"--dataset.root={root}", f"--output_dir={out}", "--steps=3", "--save_freq=3", "--batch_size=2",
-         "--num_workers=0", "--log_freq=1", "--wandb.enable=false"],
-        capture_output=True, text=True, env=env, timeout=600)
-    log = proc.stdout + proc.stderr
+         "--dynamo_backend=no", f"--main_process_port={port}", str(LEROBOT_TRAIN), f"--config_path={config}",
+         "--dataset.repo_id=local/hep_synthetic", f"--dataset.root={root}", f"--output_dir={out}", "--steps=3",
+         "--save_freq=3", "--batch_size=2", "--num_workers=0", "--log_freq=1", "--wandb.enable=false"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+    try:
+        log, _ = proc.communicate(timeout=600)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
     assert proc.returncode == 0, log[-4000:]
     assert "Effective batch size: 2 x 2 = 4" in log  # two ranks, not a silent single-process fallback
     assert "loss_high" in log and "loss_low" in log
