@@ -11,7 +11,11 @@ Before the rollouts, the high level's keypose ``t_high`` is predicted for the fi
 cloud rotated by 90 degrees about the workspace's vertical centre axis: HEP is SO(2)-equivariant (C4 in the CPU
 preset), so the second keypose is the first one rotated, up to float rounding. ``--trace`` prints, for every chunk
 the policy plans, the end effector's position and the keypose ``t_high`` it planned from (where a rollout loops or
-stalls, this shows which keyframe the high level keeps choosing).
+stalls, this shows which keyframe the high level keeps choosing). Each episode also reports how far it got: how
+many of the scripted expert's keyframes for the same scene its end effector passed through in order
+(``lerobot_hep.sim.expert.keyframes_reached``), and the end prints how many of the failed episodes stopped after
+each keyframe: where they went wrong. (A policy may cut a corner past a keyframe in free space, a pre-place above
+the target say; the count then stops there, so it is a lower bound on how far an episode got.)
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import math
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import torch
 from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
@@ -28,6 +33,7 @@ from lerobot.policies.factory import make_pre_post_processors
 import lerobot_hep  # noqa: F401  (registers the gymnasium ids hep_sim/<task>-v0 and --policy.type=hep)
 from lerobot_hep.policy.augmentation import transform_scene
 from lerobot_hep.policy.modeling_hep import HEPPolicy
+from lerobot_hep.sim.expert import keyframes_reached
 
 
 def policy_input(preprocessor, observation: dict) -> dict:
@@ -62,11 +68,12 @@ def main(argv: list[str] | None = None) -> None:
     print(f"t_high {keypose.tolist()}; of the scene rotated by 90 deg: {rotated.tolist()} "
           f"(rotated t_high differs by {1000 * (rotated - expected).norm():.3f} mm)")
 
-    successes = []
+    successes, passed = [], []
     for episode in range(args.episodes):
         observation, _ = env.reset(seed=args.seed + episode)
         policy.reset()
-        done, steps, info = False, 0, {}
+        script = env.unwrapped.make_expert().keyframes  # the expert's plan for this scene: where progress is measured
+        done, steps, info, positions, grippers = False, 0, {}, [], []
         while not done:
             planned_before = policy.last_keypose  # select_action replaces it whenever it plans a new chunk
             action = postprocessor(policy.select_action(policy_input(preprocessor, observation)))
@@ -74,12 +81,21 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"  step {steps:3d}: end effector at {_cm(observation['agent_pos'][:3])}, "
                       f"planned t_high {_cm(policy.last_keypose[0])}")
             observation, _, terminated, truncated, info = env.step(action[0].numpy())
+            positions.append(observation["agent_pos"][:3])
+            grippers.append(float(action[0, 9]))
             done, steps = terminated or truncated, steps + 1
         successes.append(bool(info["is_success"]))
+        passed.append(keyframes_reached(script, np.array(positions), np.array(grippers)))
+        last = script[passed[-1] - 1].name if passed[-1] else "none"
         print(f"episode {episode} (seed {args.seed + episode}): {'success' if successes[-1] else 'failure'} "
-              f"after {steps} steps")
+              f"after {steps} steps, {passed[-1]} of {len(script)} keyframes passed (last: {last})")
     env.close()
     print(f"success rate on {args.task}: {sum(successes)}/{len(successes)}")
+    names = ["none", *(k.name for k in script)]  # the tasks' scripts differ between scenes in positions only
+    stopped = [p for ok, p in zip(successes, passed, strict=True) if not ok]
+    if stopped:
+        print("failed episodes by the last keyframe passed: " + ", ".join(
+            f"{names[k]} {stopped.count(k)}" for k in range(len(names)) if k in stopped))
 
 
 def _cm(xyz) -> str:

@@ -82,3 +82,28 @@ class WaypointExpert:
         a = self.actions[min(self.t, len(self.actions) - 1)]
         self.t += 1
         return a.copy()
+
+
+def keyframes_reached(keyframes: list[Keyframe], positions: np.ndarray, gripper_commands: np.ndarray,
+                      tolerance: float = 0.025, gripper_tolerance: float = 0.25) -> int:
+    """How many of a script's ``keyframes`` a rollout passed through, in order: where a policy's episode got to.
+
+    ``positions`` ``(T, 3)``: the TCP after each step; ``gripper_commands`` ``(T,)``: the gripper command of the
+    action that led there. Keyframe ``i`` counts once keyframes ``0 .. i-1`` have and a later step has the TCP within
+    ``tolerance`` metres of its position with a command within ``gripper_tolerance`` of its gripper (the command, not
+    the reading: fingers closed on a block read about half way; so a grasp and the close that follows it at the same
+    place are told apart). Yaw is not compared. Invariant under T(3) x SO(2) when the keyframes and the positions
+    move together.
+    """
+    positions, commands = np.asarray(positions, dtype=np.float64), np.asarray(gripper_commands, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3 or commands.shape != positions.shape[:1]:
+        raise ValueError(f"positions must be (T, 3) and gripper_commands (T,), got {positions.shape} and "
+                         f"{commands.shape}")
+    reached = 0
+    for position, command in zip(positions, commands, strict=True):
+        while reached < len(keyframes) and (
+            np.linalg.norm(position - np.asarray(keyframes[reached].pos)) <= tolerance
+            and abs(command - keyframes[reached].gripper) <= gripper_tolerance
+        ):
+            reached += 1
+    return reached

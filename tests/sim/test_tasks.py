@@ -6,6 +6,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from lerobot_hep.policy.geometry import from_pose10  # noqa: E402
+from lerobot_hep.sim.expert import Keyframe, keyframes_reached  # noqa: E402
 from lerobot_hep.sim.registration import TASK_NAMES  # noqa: E402
 from lerobot_hep.sim.scene import UR5eScene  # noqa: E402
 from lerobot_hep.sim.tasks import TASKS, make_task  # noqa: E402
@@ -36,13 +37,37 @@ def test_expert_succeeds(name):
     scene = UR5eScene(task)
     try:
         for seed in (0, 1):
-            ok, actions, _, expert = run_expert(scene, task, seed)
+            ok, actions, states, expert = run_expert(scene, task, seed)
             assert ok, f"{name} expert failed on seed {seed}"
             assert len(expert) <= task.max_steps
             # Speed limit: consecutive targets never jump more than 4 cm (10 Hz).
             assert np.abs(np.diff(actions[:, :3], axis=0)).max() < 0.04
+            # The progress measure of policy rollouts: the expert passes every keyframe, and a rollout cut where
+            # a keyframe's hold ends has passed exactly the keyframes up to that one.
+            after = np.r_[states[1:, :3], scene.ee_pose()[0][None]]  # the TCP after each step
+            assert keyframes_reached(expert.keyframes, after, actions[:, 9]) == len(expert.keyframes)
+            for k, end in enumerate(expert.keyframe_steps):
+                assert keyframes_reached(expert.keyframes, after[:end + 1], actions[:end + 1, 9]) == k + 1, k
     finally:
         scene.close()
+
+
+def test_keyframes_reached_counts_in_order_and_is_invariant():
+    kfs = [Keyframe((0.5, 0.0, 0.1), 0.0, 0.0), Keyframe((0.5, 0.0, 0.02), 0.0, 0.0),
+           Keyframe((0.5, 0.0, 0.02), 0.0, 1.0), Keyframe((0.6, 0.1, 0.15), 0.0, 1.0)]
+    path = np.array([[0.45, 0.0, 0.3], [0.5, 0.01, 0.1], [0.5, 0.0, 0.03], [0.5, 0.0, 0.03], [0.6, 0.1, 0.16]])
+    grip = np.array([0.0, 0.0, 0.0, 0.9, 1.0])
+    assert keyframes_reached(kfs, path, grip) == 4
+    assert keyframes_reached(kfs, path, np.zeros(5)) == 2  # never closed: the close and the lift are not passed
+    assert keyframes_reached(kfs, path[[0, 4, 2, 3]], grip[[0, 4, 2, 3]]) == 0  # the first one missed: none count
+    assert keyframes_reached(kfs, path[:3], grip[:3]) == 2  # cut before the close
+    # the same rollout and script turned about z and shifted
+    c, s_ = np.cos(1.1), np.sin(1.1)
+    move = lambda p: np.asarray(p) @ np.array([[c, s_, 0], [-s_, c, 0], [0, 0, 1]]) + [0.2, -0.3, 0.05]  # noqa: E731
+    moved = [Keyframe(tuple(move(k.pos)), k.yaw + 1.1, k.gripper) for k in kfs]
+    assert keyframes_reached(moved, move(path), grip) == 4
+    with pytest.raises(ValueError, match="positions must be"):
+        keyframes_reached(kfs, path[:, :2], grip)
 
 
 def test_keyframes_are_still_with_stable_gripper():
