@@ -13,7 +13,8 @@ preset), so the second keypose is the first one rotated, up to float rounding. `
 the policy plans, the end effector's position and the keypose ``t_high`` it planned from (where a rollout loops or
 stalls, this shows which keyframe the high level keeps choosing). Each episode also reports how far it got: how
 many of the scripted expert's keyframes for the same scene its end effector passed through in order
-(``lerobot_hep.sim.expert.keyframes_reached``), and the end prints how many of the failed episodes stopped after
+(``lerobot_hep.sim.expert.keyframes_reached``) and what the task's success test measured at its end (``outcome``:
+the block's distance from the goal, ..., in metres), and the end prints how many of the failed episodes stopped after
 each keyframe: where they went wrong. (A policy may cut a corner past a keyframe in free space, a pre-place above
 the target say; the count then stops there, so it is a lower bound on how far an episode got.)
 """
@@ -87,8 +88,9 @@ def main(argv: list[str] | None = None) -> None:
         successes.append(bool(info["is_success"]))
         passed.append(keyframes_reached(script, np.array(positions), np.array(grippers)))
         last = script[passed[-1] - 1].name if passed[-1] else "none"
+        outcome = ", ".join(f"{k} {v:.3f}" for k, v in env.unwrapped.outcome().items())
         print(f"episode {episode} (seed {args.seed + episode}): {'success' if successes[-1] else 'failure'} "
-              f"after {steps} steps, {passed[-1]} of {len(script)} keyframes passed (last: {last})")
+              f"after {steps} steps, {passed[-1]} of {len(script)} keyframes passed (last: {last}); {outcome}")
     env.close()
     print(f"success rate on {args.task}: {sum(successes)}/{len(successes)}")
     names = ["none", *(k.name for k in script)]  # the tasks' scripts differ between scenes in positions only

@@ -96,6 +96,10 @@ class HEPSimEnv(PointCloudEnv):
         high = np.array([*C.SAFE_MAX, *([1.0] * 6), 1.0], dtype=np.float32)
         return spaces.Box(low, high, dtype=np.float32)
 
+    def outcome(self) -> dict[str, float]:
+        """What the task's success test measures, now (e.g. ``block_to_goal`` in metres): see ``Task.outcome``."""
+        return self._task.outcome(self.scene)
+
     def make_expert(self):
         """Scripted expert for the current episode (call right after ``reset``); ``expert.act()`` -> action."""
         return self._task.make_expert(self.scene)

@@ -48,6 +48,40 @@ def test_expert_succeeds(name):
             assert keyframes_reached(expert.keyframes, after, actions[:, 9]) == len(expert.keyframes)
             for k, end in enumerate(expert.keyframe_steps):
                 assert keyframes_reached(expert.keyframes, after[:end + 1], actions[:end + 1, 9]) == k + 1, k
+            assert SUCCEEDED[name](task.outcome(scene)), task.outcome(scene)
+    finally:
+        scene.close()
+
+
+# What each task's outcome reads after the expert's episode, and at reset (before anything moved).
+SUCCEEDED = {
+    "reach_target": lambda o: o["tcp_to_target"] < 0.02,
+    "pick_lift": lambda o: o["block_lift"] > 0.08,
+    "push_button": lambda o: o["deepest_press"] > 0.008,
+    "slide_block": lambda o: o["block_to_goal"] < 0.025 and abs(o["along_push"]) < 0.01,
+    "stack_blocks": lambda o: o["red_to_blue_xy"] < 0.02 and abs(o["red_above_blue"] - 0.045) < 0.01
+    and o["gripper"] < 0.3,
+    "open_drawer": lambda o: o["opening"] > 0.09,
+}
+AT_RESET = {
+    "reach_target": lambda o, task: o["tcp_to_target"] > 0.02,
+    "pick_lift": lambda o, task: abs(o["block_lift"]) < 1e-3,
+    "push_button": lambda o, task: o["deepest_press"] < 1e-3,
+    "slide_block": lambda o, task: abs(o["along_push"] + task.distance) < 1e-3 and abs(o["across_push"]) < 1e-3,
+    "stack_blocks": lambda o, task: abs(o["red_above_blue"]) < 1e-3 and o["red_to_blue_xy"] >= task.min_separation,
+    "open_drawer": lambda o, task: abs(o["opening"]) < 1e-3,
+}
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_outcome_at_reset_is_the_scene_as_placed(name):
+    task = make_task(name)
+    scene = UR5eScene(task)
+    try:
+        scene.reset(0)
+        outcome = task.outcome(scene)
+        assert AT_RESET[name](outcome, task), outcome
+        assert not task.is_success(scene)
     finally:
         scene.close()
 

@@ -59,7 +59,7 @@ def grasp_yaw(object_yaw: float, current_yaw: float, period: float) -> float:
 
 class Task:
     """Base class. Subclasses set ``name``, ``description``, ``max_steps``, ``objects_xml`` and implement
-    ``reset``, ``is_success`` and ``keyframes``."""
+    ``reset``, ``is_success``, ``outcome`` and ``keyframes``."""
 
     name: str = ""
     description: str = ""
@@ -113,6 +113,11 @@ class Task:
         """Hook after every control step (and after reset), e.g. to latch events."""
 
     def is_success(self, scene) -> bool:
+        raise NotImplementedError
+
+    def outcome(self, scene) -> dict[str, float]:
+        """The quantities :meth:`is_success` judges, by name (metres unless named otherwise): what a failed episode
+        missed by, e.g. how far the block stopped from the goal."""
         raise NotImplementedError
 
     def keyframes(self, scene, start_yaw: float) -> list:

@@ -56,6 +56,9 @@ class OpenDrawer(Task):
     def is_success(self, scene) -> bool:
         return self.opening(scene) > self.open_distance
 
+    def outcome(self, scene) -> dict[str, float]:
+        return {"opening": self.opening(scene)}
+
     def keyframes(self, scene, start_yaw):
         d = self.direction
         handle = self.center + HANDLE_X * d

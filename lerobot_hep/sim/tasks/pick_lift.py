@@ -21,7 +21,10 @@ class PickLift(Task):
         set_free_body(scene, "block_joint", self.block_pos, self.block_yaw)
 
     def is_success(self, scene) -> bool:
-        return bool(free_body_pose(scene, "block_joint")[0][2] > BLOCK_HALF + self.lift_height)
+        return self.outcome(scene)["block_lift"] > self.lift_height
+
+    def outcome(self, scene) -> dict[str, float]:
+        return {"block_lift": float(free_body_pose(scene, "block_joint")[0][2] - BLOCK_HALF)}  # above resting
 
     def keyframes(self, scene, start_yaw):
         x, y, _ = self.block_pos

@@ -33,13 +33,16 @@ class PushButton(Task):
         self.button_yaw = self.sample_yaw(rng)
         set_fixed_body(scene, "button", np.r_[self.button_xy, 0.0], self.button_yaw)
         self._adr = scene.model.joint("plunger_joint").qposadr[0]
-        self.pressed = False
+        self.deepest = 0.0
 
     def after_step(self, scene) -> None:
-        self.pressed |= bool(scene.data.qpos[self._adr] < -self.press_depth)
+        self.deepest = max(self.deepest, -float(scene.data.qpos[self._adr]))
 
     def is_success(self, scene) -> bool:
-        return self.pressed
+        return self.deepest > self.press_depth  # latched: pressed once is enough
+
+    def outcome(self, scene) -> dict[str, float]:
+        return {"deepest_press": self.deepest}
 
     def keyframes(self, scene, start_yaw):
         x, y = self.button_xy

@@ -22,7 +22,10 @@ class ReachTarget(Task):
         set_fixed_body(scene, "target", self.target, 0.0)
 
     def is_success(self, scene) -> bool:
-        return bool(np.linalg.norm(scene.ee_pose()[0] - self.target) < self.tolerance)
+        return self.outcome(scene)["tcp_to_target"] < self.tolerance
+
+    def outcome(self, scene) -> dict[str, float]:
+        return {"tcp_to_target": float(np.linalg.norm(scene.ee_pose()[0] - self.target))}
 
     def keyframes(self, scene, start_yaw):
         return [Keyframe(tuple(self.target), start_yaw, 0.0, "reach", speed=0.035, pause=3)]

@@ -36,7 +36,15 @@ class SlideBlock(Task):
         set_fixed_body(scene, "goal", np.r_[goal, 0.0005], 0.0)
 
     def is_success(self, scene) -> bool:
-        return bool(np.linalg.norm(free_body_pose(scene, "block_joint")[0][:2] - self.goal) < self.tolerance)
+        return self.outcome(scene)["block_to_goal"] < self.tolerance
+
+    def outcome(self, scene) -> dict[str, float]:
+        """The block's distance from the goal, and its components along the push (negative: short of the goal)
+        and across it."""
+        offset = free_body_pose(scene, "block_joint")[0][:2] - self.goal
+        across = np.array([-self.direction[1], self.direction[0]])
+        return {"block_to_goal": float(np.linalg.norm(offset)), "along_push": float(offset @ self.direction),
+                "across_push": float(offset @ across)}
 
     def keyframes(self, scene, start_yaw):
         u = self.direction

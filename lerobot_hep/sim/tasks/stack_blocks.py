@@ -26,11 +26,17 @@ class StackBlocks(Task):
         set_free_body(scene, "blue_block_joint", np.r_[self.blue_xy, BLOCK_HALF], self.blue_yaw)
 
     def is_success(self, scene) -> bool:
+        o = self.outcome(scene)
+        on_top = o["red_to_blue_xy"] < 0.02 and abs(o["red_above_blue"] - 2 * BLOCK_HALF) < 0.01
+        return bool(on_top and o["gripper"] < 0.3)  # and released
+
+    def outcome(self, scene) -> dict[str, float]:
+        """The red block's horizontal distance from the blue one, its height above it (a block's edge when on top)
+        and the gripper reading (0 open .. 1 closed)."""
         red, _ = free_body_pose(scene, "red_block_joint")
         blue, _ = free_body_pose(scene, "blue_block_joint")
-        on_top = np.linalg.norm(red[:2] - blue[:2]) < 0.02 and abs(red[2] - blue[2] - 2 * BLOCK_HALF) < 0.01
-        released = scene.gripper_position() < 0.3
-        return bool(on_top and released)
+        return {"red_to_blue_xy": float(np.linalg.norm(red[:2] - blue[:2])), "red_above_blue": float(red[2] - blue[2]),
+                "gripper": float(scene.gripper_position())}
 
     def keyframes(self, scene, start_yaw):
         (rx, ry), (bx, by) = self.red_xy, self.blue_xy
