@@ -13,9 +13,9 @@ preset), so the second keypose is the first one rotated, up to float rounding. `
 the policy plans, the end effector's position and the keypose ``t_high`` it planned from (where a rollout loops or
 stalls, this shows which keyframe the high level keeps choosing). Each episode also reports how far it got: how
 many of the scripted expert's keyframes for the same scene its end effector passed through in order
-(``lerobot_hep.sim.expert.keyframes_reached``) and what the task's success test measured at its end (``outcome``:
-the block's distance from the goal, ..., in metres), and the end prints how many of the failed episodes stopped after
-each keyframe: where they went wrong. (A policy may cut a corner past a keyframe in free space, a pre-place above
+(``lerobot_hep.sim.expert.keyframes_reached``) and what the task's success test measured at its end
+(``HEPSimEnv.outcome``, e.g. the block's distance from the goal in metres), and the end prints how many of the failed
+episodes stopped after each keyframe: where they went wrong. (A policy may cut a corner past a keyframe in free space, a pre-place above
 the target say; the count then stops there, so it is a lower bound on how far an episode got.)
 """
 
