@@ -23,6 +23,10 @@ ratios baseline / this tree (higher = this tree faster). Both trees run in the s
 ratios hold even where the machine's absolute speed differs. ``--clock cpu`` times this process's CPU time instead
 of the wall clock (one thread only): while other processes share the cores, the wall clock also counts the time the
 scheduler gave to them, the CPU time does not (what they take from the caches and the memory bus still shows).
+``--no-train`` leaves the training step out (planning figures only: about a third of a run's time, so three times
+the pairs in the same minutes where a planning change is measured on a noisy machine).
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_policy.py --baseline fb01b45 --clock cpu --no-train --pairs 9
 """
 
 from __future__ import annotations
@@ -201,17 +205,20 @@ def bench_diffusion(device: str, batch: int, repeats: int, chunk_steps: tuple[in
 
 
 def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device: str, amp: bool,
-                          clock_name: str) -> None:
+                          clock_name: str, train: bool = True) -> None:
     """Time the CPU preset on this tree and on ``rev``'s, alternating, and print the medians and the ratios; with
-    ``amp`` also this tree under bfloat16 autocast against the baseline in float32."""
+    ``amp`` also this tree under bfloat16 autocast against the baseline in float32; without ``train`` the planning
+    figures only."""
+    trained = ("train_ms_per_sample",) if train else ()
     sha, runs = run_alternating(__file__, rev, pairs, ["--hep-cpu-only", "--device", device, "--batch", str(batch),
                                                        "--repeats", str(repeats), "--clock", clock_name,
-                                                       *(["--amp"] if amp else [])],
-                                summary=("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms"))
-    keys = ("train_ms_per_sample", "keypose_ms", "chunk_ddim10_ms", "chunk_ddpm100_ms")
+                                                       *(["--amp"] if amp else []), *([] if train else ["--no-train"])],
+                                summary=(*trained, "keypose_ms", "chunk_ddim10_ms"))
+    keys = (*trained, "keypose_ms", "chunk_ddim10_ms", "chunk_ddpm100_ms")
     ratios = print_ratios(f"HEP CPU preset, torch threads={torch.get_num_threads()}", sha, runs, keys)
-    print(f"  train samples/s ratio        {ratios['train_ms_per_sample']:.2f}")
-    if amp:
+    if train:
+        print(f"  train samples/s ratio        {ratios['train_ms_per_sample']:.2f}")
+    if amp and train:
         base = statistics.median(r["train_ms_per_sample"] for r in runs[f"baseline {sha}"])
         bf16 = statistics.median(r["train_ms_per_sample_bf16"] for r in runs[THIS_TREE])
         print(f"  this tree under bfloat16 autocast: train_ms_per_sample {bf16:.1f}, ratio to the baseline's float32 "
@@ -234,6 +241,7 @@ def main() -> None:
     parser.add_argument("--clock", choices=CLOCKS, default="wall",
                         help="wall time, or this process's CPU time (one thread on a CPU: figures that other "
                              "processes on the machine do not inflate)")
+    parser.add_argument("--no-train", action="store_true", help="leave HEP's training step out: planning figures only")
     parser.add_argument("--hep-cpu-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.clock == "cpu" and (args.device != "cpu" or torch.get_num_threads() != 1):
@@ -245,10 +253,11 @@ def main() -> None:
     print(f"device={args.device} torch threads={torch.get_num_threads()}")
     if args.baseline:
         return compare_with_baseline(args.baseline, args.pairs, args.batch, args.repeats, args.device, args.amp,
-                                     args.clock)
+                                     args.clock, train=not args.no_train)
     steps = tuple(int(s) for s in args.diffusion_chunk_steps.split(","))
     runs = {
-        "hep_cpu": lambda: bench_hep("cpu", args.device, args.batch, args.repeats, train=True, amp=args.amp),
+        "hep_cpu": lambda: bench_hep("cpu", args.device, args.batch, args.repeats, train=not args.no_train,
+                                     amp=args.amp),
         **({"hep_paper": lambda: bench_hep("paper", args.device, args.batch, args.repeats, train=args.paper_train)}
            if args.paper else {}),
         **({} if args.hep_cpu_only else {"diffusion": lambda: bench_diffusion(args.device, args.batch, args.repeats,
@@ -261,8 +270,9 @@ def main() -> None:
         for key, value in results[name].items():
             print(f"  {key:28s} {value:12.2f}", flush=True)
     hep = results["hep_cpu"]
-    print(f"\n[float32 training step: {100 * hep['train_gflop_s'] / hep['matmul_gflop_s']:.0f} % of a dense float32 "
-          "matrix product's throughput on this device (train_gflop_s / matmul_gflop_s)]")
+    if "train_gflop_s" in hep:
+        print(f"\n[float32 training step: {100 * hep['train_gflop_s'] / hep['matmul_gflop_s']:.0f} % of a dense "
+              "float32 matrix product's throughput on this device (train_gflop_s / matmul_gflop_s)]")
     if "train_ms_per_sample_bf16" in hep:
         print("\n[ratio: float32 / bfloat16 autocast, CPU preset (higher = autocast faster)]")
         print(f"  train_ms_per_sample          {hep['train_ms_per_sample'] / hep['train_ms_per_sample_bf16']:12.2f}")
@@ -272,7 +282,8 @@ def main() -> None:
         return
     base = results["diffusion"]
     print("\n[ratios: diffusion / hep_cpu (higher = HEP faster)]")
-    print(f"  train_ms_per_sample          {base['train_ms_per_sample'] / hep['train_ms_per_sample']:12.2f}")
+    if "train_ms_per_sample" in hep:
+        print(f"  train_ms_per_sample          {base['train_ms_per_sample'] / hep['train_ms_per_sample']:12.2f}")
     if "chunk_100steps_ms" in base:
         print(f"  chunk DDPM-100 vs 100 steps  {base['chunk_100steps_ms'] / hep['chunk_ddpm100_ms']:12.2f}")
         print(f"  chunk HEP DDIM-10 vs 100     {base['chunk_100steps_ms'] / hep['chunk_ddim10_ms']:12.2f}")
