@@ -141,6 +141,23 @@ def test_sampling_gives_the_training_path_actions(closed_loop_run):
     assert relative_error(fast, slow.detach()) < 1e-4
 
 
+def test_a_batch_plans_each_scene_as_it_would_alone(closed_loop_run, monkeypatch):
+    """lerobot-eval plans its parallel envs as one batch: each scene's chunk and keypose are those of the scene
+    alone (deterministic DDIM sampler, the same initial noise), to float rounding. Voxels hold every point here: an
+    overfull voxel keeps a random subset, drawn for the whole batch at once."""
+    policy = closed_loop_run[0]
+    monkeypatch.setattr(policy.config, "max_points_per_voxel", N_POINTS)
+    cloud, states = block_scenes()
+    noise = torch.randn(2, policy.config.horizon, 10, generator=torch.Generator().manual_seed(5))
+    together, keyposes = run(policy, cloud, states, noise)
+    for i in range(2):
+        alone, keypose = run(policy, cloud[i:i + 1], states[i:i + 1], noise[i:i + 1])
+        assert relative_error(together[i:i + 1], alone) < 1e-4, i
+        assert torch.allclose(keyposes[i:i + 1], keypose, rtol=0, atol=1e-6), i
+    # the check can fail: the other scene's chunk is not this one's
+    assert relative_error(together[1:], run(policy, cloud[:1], states[:1], noise[1:])[0]) > 1e-2
+
+
 def test_bfloat16_autocast_trains_close_to_float32_and_plans_in_float32(dataset, closed_loop_run):
     """LeRobot's ``--policy.use_amp=true`` (bfloat16 autocast on a CPU): escnn's filter expansion stays float32
     (``mixed_precision``), the losses stay close to float32's with float32 gradients, and planning ignores CPU
