@@ -93,9 +93,9 @@ def main(argv: list[str] | None = None) -> None:
               f"after {steps} steps, {passed[-1]} of {len(script)} keyframes passed (last: {last}); {outcome}")
     env.close()
     print(f"success rate on {args.task}: {sum(successes)}/{len(successes)}")
-    names = ["none", *(k.name for k in script)]  # the tasks' scripts differ between scenes in positions only
     stopped = [p for ok, p in zip(successes, passed, strict=True) if not ok]
     if stopped:
+        names = ["none", *(k.name for k in script)]  # a task's scripts differ between scenes in positions only
         print("failed episodes by the last keyframe passed: " + ", ".join(
             f"{names[k]} {stopped.count(k)}" for k in range(len(names)) if k in stopped))
 
