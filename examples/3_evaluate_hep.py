@@ -15,8 +15,9 @@ stalls, this shows which keyframe the high level keeps choosing). Each episode a
 many of the scripted expert's keyframes for the same scene its end effector passed through in order
 (``lerobot_hep.sim.expert.keyframes_reached``) and what the task's success test measured at its end
 (``HEPSimEnv.outcome``, e.g. the block's distance from the goal in metres), and the end prints how many of the failed
-episodes stopped after each keyframe: where they went wrong. (A policy may cut a corner past a keyframe in free space, a pre-place above
-the target say; the count then stops there, so it is a lower bound on how far an episode got.)
+episodes stopped after each keyframe: where they went wrong. (A policy may cut a corner past a keyframe in free
+space, a pre-place above the target say; the count then stops there, so it is a lower bound on how far an episode
+got.)
 """
 
 from __future__ import annotations
