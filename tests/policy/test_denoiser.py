@@ -144,17 +144,13 @@ def test_conv_as_matmul_is_the_torch_convolution(box, transposed, cin, cout, k, 
 @pytest.mark.parametrize("transposed", [False, True])
 def test_conv_module_agrees_on_both_paths(box, transposed):
     """No grad and few rows: the matrix product; many rows: nn.Conv1d / nn.ConvTranspose1d. Same values."""
-    if transposed:
-        conv, length, reference = ConvTranspose1d(8, 8, 4, 2, 1), 10, lambda x: F.conv_transpose1d(
-            x, conv.weight, conv.bias, 2, 1)
-    else:
-        conv, length, reference = Conv1d(8, 16, 5, padding=2), 20, lambda x: F.conv1d(
-            x, conv.weight, conv.bias, padding=2)
+    conv, length = (ConvTranspose1d(8, 8, 4, 2, 1), 10) if transposed else (Conv1d(8, 16, 5, padding=2), 20)
+    reference = F.conv_transpose1d if transposed else F.conv1d
     for batch in (4, GEMM_MAX_ROWS):  # few rows, then over the limit
         x = torch.randn(batch, 8, length)
         with torch.no_grad():
             fast = conv(x)
-        assert box.rel_err(fast, reference(x)) < 1e-5
+        assert box.rel_err(fast, reference(x, conv.weight, conv.bias, conv.stride, conv.padding)) < 1e-5
         assert box.rel_err(fast, conv(x).detach()) < 1e-5
 
 
