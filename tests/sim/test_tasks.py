@@ -48,21 +48,13 @@ def test_expert_succeeds(name):
             assert keyframes_reached(expert.keyframes, after, actions[:, 9]) == len(expert.keyframes)
             for k, end in enumerate(expert.keyframe_steps):
                 assert keyframes_reached(expert.keyframes, after[:end + 1], actions[:end + 1, 9]) == k + 1, k
-            assert SUCCEEDED[name](task.outcome(scene)), task.outcome(scene)
+            if name == "slide_block":  # the expert's push ends on the goal, not just inside the tolerance
+                assert abs(task.outcome(scene)["along_push"]) < 0.01, task.outcome(scene)
     finally:
         scene.close()
 
 
-# What each task's outcome reads after the expert's episode, and at reset (before anything moved).
-SUCCEEDED = {
-    "reach_target": lambda o: o["tcp_to_target"] < 0.02,
-    "pick_lift": lambda o: o["block_lift"] > 0.08,
-    "push_button": lambda o: o["deepest_press"] > 0.008,
-    "slide_block": lambda o: o["block_to_goal"] < 0.025 and abs(o["along_push"]) < 0.01,
-    "stack_blocks": lambda o: o["red_to_blue_xy"] < 0.02 and abs(o["red_above_blue"] - 0.045) < 0.01
-    and o["gripper"] < 0.3,
-    "open_drawer": lambda o: o["opening"] > 0.09,
-}
+# What each task's outcome reads at reset, before anything moved (is_success reads it after the expert).
 AT_RESET = {
     "reach_target": lambda o, task: o["tcp_to_target"] > 0.02,
     "pick_lift": lambda o, task: abs(o["block_lift"]) < 1e-3,
