@@ -3,7 +3,7 @@ import torch
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.processor import TransitionKey
 
-from lerobot_hep.policy.configuration_hep import SUPPORTED_NORMALIZATION, HEPConfig
+from lerobot_hep.policy.configuration_hep import REMOVED_FIELDS, SUPPORTED_NORMALIZATION, HEPConfig
 from lerobot_hep.policy.processor_hep import HEPPointCloudProcessorStep, make_hep_pre_post_processors
 
 WS_MIN, WS_MAX = (0.3, -0.2, -0.02), (0.7, 0.2, 0.38)
@@ -214,6 +214,32 @@ def test_configs_saved_before_the_fusion_fields_load_with_their_defaults(tmp_pat
     (tmp_path / "config.json").write_text(json.dumps(saved))
     loaded = PreTrainedConfig.from_pretrained(tmp_path)
     assert (loaded.point_cloud_calibration_path, loaded.point_cloud_depth_unit) == ("", "mm")
+
+
+@pytest.mark.parametrize("name", sorted(REMOVED_FIELDS))
+def test_a_removed_field_loads_where_it_was_off_and_names_its_commit_where_on(tmp_path, name):
+    """A checkpoint saved while the field existed: off, it loads as the same config; on, the error names the field
+    and the commit whose code runs it. Any other unknown field is still refused."""
+    import dataclasses
+    import json
+
+    off, rev = REMOVED_FIELDS[name]
+    saved_config = config(grid_size=8)
+    saved_config._save_pretrained(tmp_path)
+    saved = json.loads((tmp_path / "config.json").read_text())
+
+    def load(**extra):
+        (tmp_path / "config.json").write_text(json.dumps({**saved, **extra}))
+        return PreTrainedConfig.from_pretrained(tmp_path)
+
+    loaded = load(**{name: off})
+    assert dataclasses.asdict(loaded) == dataclasses.asdict(saved_config)
+
+    on = not off if isinstance(off, bool) else 0.02
+    with pytest.raises(ValueError, match=rf"HEPConfig\.{name} set.*commit {rev}"):
+        load(**{name: on})
+    with pytest.raises(Exception, match="keypose_never_existed"):
+        load(keypose_never_existed=1.0)
 
 
 def test_optimizer_preset_is_a_fused_adamw_with_the_loop_kernels_update():
