@@ -31,7 +31,8 @@ one row with the keypose error (mean, 90th percentile, share of frames off by mo
 shares of those that land on an earlier or a later keyframe of their episode instead) and the position error
 of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones), sampled from
 the predicted keypose and from the demonstrated one; ``--set``
-then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``).
+then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or how the keypose
+is planned (``--set keypose_ensemble=16``).
 """
 
 from __future__ import annotations
@@ -175,13 +176,14 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         target = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps, :3]
         truth = table.keypose(index)
         indices.append(index)
-        predicted.append(planner.keypose(planner.keypose_logits(obs[OBS_POINT_CLOUD], states)))
+        predicted.append(planner.plan_keypose(obs[OBS_POINT_CLOUD], states)[0])
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):
             actions, _ = planner.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
     keypose_err = torch.cat(keypose_err)
     row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),
+           "keypose_error_m_median": float(keypose_err.median()),
            "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
            "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean()),
            **keyframe_confusions(table, torch.cat(indices), torch.cat(predicted), c.keypose_resolution)}

@@ -16,6 +16,8 @@ that commit (checked out under ``<out>/worktrees/``, imported through ``PYTHONPA
 (space-separated) and writes those rows as method ``<method>/<NAME>``: a paired comparison on the same training run,
 e.g. ``--eval-variant trained=--policy.use_ema=false`` for the trained weights beside the EMA that plans by default,
 or ``--eval-variant "ddim10=--policy.noise_scheduler_type=DDIM --policy.num_inference_steps=10"`` for a sampler.
+``--eval-rev REV`` evaluates the variants on the code of another commit (a planning-time option newer than the run's
+code; the rows record it as ``eval_rev``), the run's own rows staying on the run's code.
 
 Training saves a checkpoint every ``--eval-every`` steps; each is evaluated with ``--eval-episodes`` episodes on seeds
 from ``run_grid.EVAL_SEED0 + 1000 * seed`` (disjoint from the demos'). Every evaluated checkpoint appends one row
@@ -132,6 +134,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--eval-variant", action="append", default=[], metavar="NAME=FLAGS",
                    help="also evaluate each checkpoint with these lerobot-eval flags, rows named <method>/NAME")
     p.add_argument("--rev", default=None, help="train and evaluate the code of this git revision")
+    p.add_argument("--eval-rev", default=None,
+                   help="evaluate the --eval-variant rows on the code of this git revision (default: the run's)")
     p.add_argument("--seed", type=int, default=0, help="training seed (evaluation seeds follow from it)")
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--eval-every", type=int, default=250)
@@ -148,6 +152,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("--steps must be a multiple of --eval-every, and --eval-every of --log-freq")
     if args.train_arg and not args.label:
         raise SystemExit("name a --train-arg variant with --label, so its rows are not mistaken for --method's")
+    if args.eval_rev and not args.eval_variant:
+        raise SystemExit("--eval-rev applies to --eval-variant rows: name the variant to evaluate on that code")
     try:
         suite_of(args.task)
     except ValueError as e:
@@ -165,6 +171,8 @@ def main(argv: list[str] | None = None) -> None:
     rev = rev or code_rev()
     method = args.label or args.method
     env = tree_env(tree)
+    eval_tree, eval_rev = checkout(out, args.eval_rev) if args.eval_rev else (tree, None)
+    variant_env = tree_env(eval_tree)
     data = demos_dataset(out, args.task, args.demos)
     run_dir = out / "runs" / f"curve_{args.task}_{args.demos}_{method}_s{args.seed}_{args.steps}steps_{rev}"
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -183,7 +191,7 @@ def main(argv: list[str] | None = None) -> None:
             if not checkpoint.is_dir():
                 raise SystemExit(f"missing checkpoint {checkpoint}: delete {run_dir} to retrain this curve")
             eval_dir = run_dir / f"eval_{step:06d}{suffix.replace('/', '_')}"
-            overall, eval_wall = evaluate(args, checkpoint, eval_dir, env, extra)
+            overall, eval_wall = evaluate(args, checkpoint, eval_dir, variant_env if suffix else env, extra)
             from lerobot_hep.viz.plots import wilson_interval
 
             n, success = int(overall["n_episodes"]), float(overall["pc_success"]) / 100
@@ -192,7 +200,7 @@ def main(argv: list[str] | None = None) -> None:
             row = {**ident, "train_wall_s": log.get("train_wall_s"),
                    "eval_wall_s": round(eval_wall, 1), "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
                    **{k: log.get(k) for k in ("loss", "keypose_error_m", "loss_high", "loss_low")},
-                   "machine": machine()}
+                   "machine": machine(), **({"eval_rev": eval_rev} if suffix and eval_rev else {})}
             with curves.open("a") as f:  # appended only once the row is complete
                 f.write(json.dumps(row) + "\n")
             print(f"{ident['method']} @ {rev} step {step}: success {success:.2f} [{lo:.2f}, {hi:.2f}], keypose error "

@@ -149,9 +149,11 @@ def checkout(out: Path, rev: str | None) -> tuple[Path, str | None]:
         return REPO, None
     sha = git("rev-parse", "--short", rev)
     tree = out / "worktrees" / sha
-    if not (tree / "lerobot_hep").is_dir():
-        tree.parent.mkdir(parents=True, exist_ok=True)
-        git("worktree", "add", "--force", "--detach", str(tree), sha)
+    tree.parent.mkdir(parents=True, exist_ok=True)
+    with open(tree.parent / f"{sha}.wait", "a") as wait:  # a runner beside this one may be checking it out
+        fcntl.flock(wait, fcntl.LOCK_EX)
+        if not (tree / "lerobot_hep").is_dir():
+            git("worktree", "add", "--force", "--detach", str(tree), sha)
     return tree, sha
 
 

@@ -78,7 +78,7 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
     row = json.loads(out.read_text())
     assert row["frames"] == 60 and row["settings"] == {"noise_scheduler_type": "DDIM"}
     assert judged == ["DDIMScheduler"]  # the preset's is DDPM
-    for key in ("keypose_error_m", "keypose_error_m_p90", "action_error_m/predicted_keypose",
+    for key in ("keypose_error_m", "keypose_error_m_median", "keypose_error_m_p90", "action_error_m/predicted_keypose",
                 "last_action_error_m/demonstrated_keypose"):
         assert 0 < row[key] < 1, key  # metres, finite: an untrained policy is off, but inside the workspace scale
     # untrained (the keypose head starts at zero logits): most frames are more than a voxel off, the 90th percentile too

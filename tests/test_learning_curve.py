@@ -37,7 +37,8 @@ def test_train_rows_accumulate_update_and_data_time(tmp_path):
     "argv, message",
     [(["--train-arg=--policy.optimizer_lr=1e-3"], "--label"), (["--steps", "1000", "--eval-every", "300"], "multiple"),
      (["--task", "no_such_task"], "unknown task"), (["--eval-variant", "policy.use_ema=false"], "NAME="),
-     (["--eval-variant", "ddim=--policy.noise_scheduler_type=DDIM policy.num_inference_steps=10"], "NAME=")],
+     (["--eval-variant", "ddim=--policy.noise_scheduler_type=DDIM policy.num_inference_steps=10"], "NAME="),
+     (["--eval-rev", "HEAD"], "--eval-variant")],
 )
 def test_bad_arguments_are_refused_before_anything_runs(tmp_path, argv, message):
     with pytest.raises(SystemExit, match=message):

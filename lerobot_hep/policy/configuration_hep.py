@@ -11,7 +11,8 @@ gradient clipping, the warm-up + cosine schedule, the keypose head's training (`
 ``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
 measured both) and noise on the keypose the low level trains around (``low_level_keypose_noise``, off:
-``benchmarks/results/diagnose/README.md`` has the row that tried it). The defaults are GPU settings;
+``benchmarks/results/diagnose/README.md`` has the row that tried it), and the planning-time keypose ensemble
+(``keypose_ensemble``, off: ``keypose_ensemble.py``). The defaults are GPU settings;
 ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart, trained under bfloat16
 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic.
 """
@@ -41,6 +42,7 @@ from ..pointcloud import (
 )
 from .geometry import POSE_LAYOUTS, PoseLayout
 from .keyframes import KeyframeRule
+from .keypose_ensemble import ENSEMBLE_SIZES
 
 CONTROL_MODES = ("open_loop", "closed_loop")
 # The one normalization HEP runs (docs/design.md, "Equivariance-safe normalization"). MEAN_STD is only the mechanism:
@@ -126,6 +128,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_logit_scale: float = 10.0  # fixed gain on the head's logits: AdamW moves them 10x faster (1: plain head)
     keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
     keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
+    keypose_ensemble: int = 1  # planning only: placements of the scene t_high is pooled over (1: off; 8 or 16)
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
@@ -229,6 +232,8 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
                              f"got {self.low_level_keypose_noise}")
         if not 0 <= self.augment_yaw_deg <= 180:
             raise ValueError(f"augment_yaw_deg must be in [0, 180] (180: the full circle), got {self.augment_yaw_deg}")
+        if self.keypose_ensemble not in ENSEMBLE_SIZES:
+            raise ValueError(f"keypose_ensemble must be one of {ENSEMBLE_SIZES} (1: off), got {self.keypose_ensemble}")
         if self.augment_shift_voxels < 0:
             raise ValueError(f"augment_shift_voxels must be >= 0, got {self.augment_shift_voxels}")
         if self.ema_power <= 0 or not 0 <= self.ema_max_decay < 1:

@@ -28,6 +28,7 @@ from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
 from .frame_transfer import frame_transfer, inverse_frame_transfer
 from .keyframes import KeyframeTable
+from .keypose_ensemble import consensus_keypose, ensemble_placements, place_copies, return_keyposes
 from .mixed_precision import float32_on_cpu
 from .module_hash import use_identity_hashing
 from .processor_hep import equivariant_normalization_stats
@@ -133,8 +134,7 @@ class HEPPolicy(PreTrainedPolicy):
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
-        logits = planner.keypose_logits(cloud, states)
-        keypose = planner.keypose(logits)
+        keypose, logits = planner.plan_keypose(cloud, states)
         actions, _ = planner.generate(cloud, states, noise=noise, keypose=keypose)
         self._last_keypose_logits, self.last_keypose = logits, keypose
         return actions[:, : self.config.n_action_steps]
@@ -151,7 +151,8 @@ class HEPPolicy(PreTrainedPolicy):
     @float32_on_cpu
     def predict_keypose(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, 3)`` high-level keypose ``t_high`` in the robot-base frame (metres)."""
-        return self.planner.keypose(self._keypose_logits(batch))
+        states = self._states(batch) if self.config.keypose_gripper_input else None
+        return self.planner.plan_keypose(batch[OBS_POINT_CLOUD], states)[0]
 
     @torch.no_grad()
     @float32_on_cpu
@@ -417,6 +418,24 @@ class HEPModel(nn.Module):
         centres = voxel_center(clamped, self.workspace_min, self.workspace_max, g)
         return (weights * centres).sum(1)
 
+    def plan_keypose(self, cloud: Tensor, states: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """The t_high a plan starts from: ``(B, 3)`` keypose and the ``(B, G, G, G)`` logits of the scene as given.
+
+        With ``keypose_ensemble`` > 1 the keypose is pooled over that many placements of the scene on the grid
+        (keypose_ensemble.py; the logits stay the unmoved scene's); 1 is :meth:`keypose` of the logits. Either way
+        equivariant under quarter turns about the workspace axis.
+        """
+        logits = self.keypose_logits(cloud, states)
+        copies = self.config.keypose_ensemble
+        if copies == 1:
+            return self.keypose(logits), logits
+        c, center = self.config, (self.workspace_min + self.workspace_max) / 2
+        yaw, shift = ensemble_placements(copies, c.group_order, (self.workspace_max - self.workspace_min) / c.grid_size)
+        placed = place_copies(cloud, center, yaw.to(cloud.dtype), shift.to(cloud.dtype))
+        placed_states = None if states is None else states.repeat_interleave(copies, 0)
+        keyposes = return_keyposes(self.keypose(self.keypose_logits(placed, placed_states)), center, yaw, shift)
+        return consensus_keypose(keyposes, c.keypose_resolution), logits
+
     # --- low level -----------------------------------------------------------------------------------------------
     def frame_origin(self, keypose: Tensor) -> Tensor:
         """``(B, 3)`` origin of the low level's frame: the keypose, or the workspace centre without Frame Transfer."""
@@ -523,7 +542,7 @@ class HEPModel(nn.Module):
         """
         c = self.config
         if keypose is None:
-            keypose = self.keypose(self.keypose_logits(cloud, states))
+            keypose, _ = self.plan_keypose(cloud, states)
         obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
         shape = (cloud.shape[0], c.horizon, c.layout.dim)
         sample = noise.to(cloud) if noise is not None else torch.randn(shape, device=cloud.device, dtype=cloud.dtype)

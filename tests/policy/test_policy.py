@@ -90,6 +90,25 @@ def test_predict_action_chunk_is_rotation_equivariant(closed_loop_run, quarter_t
     assert relative_error(actions_r, rot(actions)) < 1e-4
 
 
+def test_the_keypose_ensemble_keeps_the_quarter_turn_equivariance(closed_loop_run, monkeypatch):
+    """16 placements (keypose_ensemble.py): the plan still turns with the scene. Voxels hold every point here: an
+    overfull voxel keeps a random subset, which differs between a placement and its turned twin."""
+    trained_policy, _ = closed_loop_run
+    monkeypatch.setattr(trained_policy.config, "max_points_per_voxel", N_POINTS)
+    cloud, states = block_scenes()
+    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(1))
+    _, plain_keypose = run(trained_policy, cloud, states, noise)
+    monkeypatch.setattr(trained_policy.config, "keypose_ensemble", 16)
+    assert trained_policy.planner.config.keypose_ensemble == 16
+    actions, keypose = run(trained_policy, cloud, states, noise)
+    assert (keypose - plain_keypose).norm(dim=-1).min() > 1e-4  # the pooled keypose is not the plain one
+    actions_r, keypose_r = run(trained_policy, rotate_about_center(cloud, 1), rotate_about_center(states, 1),
+                               POSE10.rotate_z(noise, math.pi / 2))
+    k = torch.cat([keypose, torch.zeros(2, 7)], -1).unsqueeze(1)
+    assert relative_error(keypose_r, rotate_about_center(k, 1)[:, 0, :3]) < 1e-5
+    assert relative_error(actions_r, rotate_about_center(actions, 1)) < 1e-4
+
+
 def test_low_level_is_translation_equivariant_and_the_keypose_follows_shifts(closed_loop_run):
     """Shifting the scene shifts the actions exactly once the keypose is shifted (Frame Transfer), and moves the
     high level's keypose by the shift to within one voxel.
