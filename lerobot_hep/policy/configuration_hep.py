@@ -23,9 +23,7 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import draccus
 import torch
-from draccus.parsers.decoding import decode_dataclass
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig, OptimizerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
@@ -363,39 +361,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(
                 f"'{ACTION}' must have shape ({dim},) for layout {self.action_layout}, got {tuple(action.shape)}"
             )
-
-
-# Fields earlier versions of HEPConfig had, each with the value that left it off and the commit that added it (whose
-# code still runs it: ``benchmarks/learning_curve.py --rev``). Why each was removed: docs/design.md ("What the high
-# level reads besides the cloud") and benchmarks/results/diagnose/README.md.
-REMOVED_FIELDS: dict[str, tuple[bool | float, str]] = {
-    "keypose_motion_input": (False, "8aafef7"),
-    "keypose_phase_input": (False, "03d843b"),
-    "keypose_arrival_radius": (0.0, "6085c15"),
-    "keypose_reached_radius": (0.0, "ba6d800"),
-}
-
-
-def _decode_hep_config(raw: dict, path: tuple[str, ...] = ()) -> HEPConfig:
-    """Decode a saved HEPConfig (a checkpoint's ``config.json``), dropping the removed fields set off.
-
-    Such a field changed nothing the checkpoint learned, so it loads as saved today. One that was on shaped the
-    weights or the plans, and this code cannot reproduce them: that is an error naming the commit that can.
-    """
-    raw = dict(raw)
-    for name, (off, rev) in REMOVED_FIELDS.items():
-        if name in raw and raw.pop(name) not in (off, None):
-            raise ValueError(
-                f"this checkpoint was made with HEPConfig.{name} set, a field since removed (why: docs/design.md and "
-                f"benchmarks/results/diagnose/README.md); load it with the code of commit {rev}"
-            )
-    return decode_dataclass(HEPConfig, raw, path)
-
-
-# draccus decodes a saved HEPConfig through this in PreTrainedConfig.from_pretrained (HEPPolicy.from_pretrained,
-# lerobot-eval and lerobot-train's --policy.path). Not in lerobot-train --resume: draccus decodes the policy nested in
-# train_config.json without the registry, so a run saved with a removed field resumes on the code that saved it.
-draccus.decode.register(HEPConfig, _decode_hep_config)
 
 
 def _mapping_str(mapping: dict) -> str:

@@ -3,7 +3,9 @@ import torch
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.processor import TransitionKey
 
-from lerobot_hep.policy.configuration_hep import REMOVED_FIELDS, SUPPORTED_NORMALIZATION, HEPConfig
+from lerobot_hep.policy.configuration_hep import SUPPORTED_NORMALIZATION, HEPConfig
+from lerobot_hep.policy.migrate_checkpoint import REMOVED_FIELDS, migrate_checkpoint
+from lerobot_hep.policy.migrate_checkpoint import main as migrate_main
 from lerobot_hep.policy.processor_hep import HEPPointCloudProcessorStep, make_hep_pre_post_processors
 
 WS_MIN, WS_MAX = (0.3, -0.2, -0.02), (0.7, 0.2, 0.38)
@@ -217,29 +219,39 @@ def test_configs_saved_before_the_fusion_fields_load_with_their_defaults(tmp_pat
 
 
 @pytest.mark.parametrize("name", sorted(REMOVED_FIELDS))
-def test_a_removed_field_loads_where_it_was_off_and_names_its_commit_where_on(tmp_path, name):
-    """A checkpoint saved while the field existed: off, it loads as the same config; on, the error names the field
-    and the commit whose code runs it. Any other unknown field is still refused."""
+def test_a_checkpoint_with_a_removed_field_off_is_migrated_and_one_with_it_on_is_refused(tmp_path, name):
+    """migrate_checkpoint on a checkpoint saved while the field existed (config.json and train_config.json): off,
+    both load afterwards as the config that was saved; on, the error names the field and the commit whose code runs
+    it, and the files are left as they were."""
     import dataclasses
     import json
+
 
     off, rev = REMOVED_FIELDS[name]
     saved_config = config(grid_size=8)
     saved_config._save_pretrained(tmp_path)
     saved = json.loads((tmp_path / "config.json").read_text())
 
-    def load(**extra):
-        (tmp_path / "config.json").write_text(json.dumps({**saved, **extra}))
-        return PreTrainedConfig.from_pretrained(tmp_path)
+    def write(value):
+        (tmp_path / "config.json").write_text(json.dumps({**saved, name: value}))
+        (tmp_path / "train_config.json").write_text(json.dumps({"policy": {**saved, name: value}, "steps": 7}))
 
-    loaded = load(**{name: off})
-    assert dataclasses.asdict(loaded) == dataclasses.asdict(saved_config)
+    write(off)
+    with pytest.raises(Exception, match=name):  # what LeRobot says before the migration
+        PreTrainedConfig.from_pretrained(tmp_path)
+    assert migrate_checkpoint(tmp_path) == [name]
+    assert dataclasses.asdict(PreTrainedConfig.from_pretrained(tmp_path)) == dataclasses.asdict(saved_config)
+    train = json.loads((tmp_path / "train_config.json").read_text())
+    assert name not in train["policy"] and train["steps"] == 7
+    assert migrate_checkpoint(tmp_path) == []  # idempotent
 
-    on = not off if isinstance(off, bool) else 0.02
-    with pytest.raises(ValueError, match=rf"HEPConfig\.{name} set.*commit {rev}"):
-        load(**{name: on})
-    with pytest.raises(Exception, match="keypose_never_existed"):
-        load(keypose_never_existed=1.0)
+    write(not off if isinstance(off, bool) else 0.02)
+    before = {f: (tmp_path / f).read_text() for f in ("config.json", "train_config.json")}
+    with pytest.raises(ValueError, match=rf"HEPConfig\.{name}=.*commit {rev}"):
+        migrate_checkpoint(tmp_path)
+    assert before == {f: (tmp_path / f).read_text() for f in before}
+    with pytest.raises(SystemExit, match=name):
+        migrate_main([str(tmp_path)])
 
 
 def test_optimizer_preset_is_a_fused_adamw_with_the_loop_kernels_update():
