@@ -13,7 +13,9 @@ preset), so the second keypose is the first one rotated, up to float rounding. `
 the policy plans, the end effector's position and the keypose ``t_high`` it planned from (where a rollout loops or
 stalls, this shows which keyframe the high level keeps choosing). Each episode also reports how far it got: how
 many of the scripted expert's keyframes for the same scene its end effector passed through in order
-(``lerobot_hep.sim.expert.keyframes_reached``) and what the task's success test measured at its end
+(``lerobot_hep.sim.expert.keyframe_passing_steps``), how far its yaw was off the keyframe's as it passed each (modulo
+a half turn, ``keyframe_yaw_errors``; the end prints the median for successes and failures) and what the task's
+success test measured at its end
 (``HEPSimEnv.outcome``, e.g. the block's distance from the goal in metres), and the end prints how many of the failed
 episodes stopped after each keyframe: where they went wrong. (A policy may cut a corner past a keyframe in free
 space, a pre-place above the target say; the count then stops there, so it is a lower bound on how far an episode
@@ -34,8 +36,9 @@ from lerobot.policies.factory import make_pre_post_processors
 
 import lerobot_hep  # noqa: F401  (registers the gymnasium ids hep_sim/<task>-v0 and --policy.type=hep)
 from lerobot_hep.policy.augmentation import transform_scene
+from lerobot_hep.policy.geometry import from_pose10
 from lerobot_hep.policy.modeling_hep import HEPPolicy
-from lerobot_hep.sim.expert import keyframes_reached
+from lerobot_hep.sim.expert import keyframe_passing_steps, keyframe_yaw_errors
 
 
 def policy_input(preprocessor, observation: dict) -> dict:
@@ -70,12 +73,12 @@ def main(argv: list[str] | None = None) -> None:
     print(f"t_high {keypose.tolist()}; of the scene rotated by 90 deg: {rotated.tolist()} "
           f"(rotated t_high differs by {1000 * (rotated - expected).norm():.3f} mm)")
 
-    successes, passed = [], []
+    successes, passed, yaw_errors = [], [], []
     for episode in range(args.episodes):
         observation, _ = env.reset(seed=args.seed + episode)
         policy.reset()
         script = env.unwrapped.make_expert().keyframes  # the expert's plan for this scene: where progress is measured
-        done, steps, info, positions, grippers = False, 0, {}, [], []
+        done, steps, info, positions, grippers, yaws = False, 0, {}, [], [], []
         while not done:
             planned_before = policy.last_keypose  # select_action replaces it whenever it plans a new chunk
             action = postprocessor(policy.select_action(policy_input(preprocessor, observation)))
@@ -84,16 +87,25 @@ def main(argv: list[str] | None = None) -> None:
                       f"planned t_high {_cm(policy.last_keypose[0])}")
             observation, _, terminated, truncated, info = env.step(action[0].numpy())
             positions.append(observation["agent_pos"][:3])
+            rotation = from_pose10(observation["agent_pos"])[1]
+            yaws.append(math.atan2(rotation[1, 0], rotation[0, 0]))
             grippers.append(float(action[0, 9]))
             done, steps = terminated or truncated, steps + 1
         successes.append(bool(info["is_success"]))
-        passed.append(keyframes_reached(script, np.array(positions), np.array(grippers)))
+        passing = keyframe_passing_steps(script, np.array(positions), np.array(grippers))
+        passed.append(len(passing))
+        yaw_errors.append(np.degrees(keyframe_yaw_errors(script, passing, np.array(yaws))))
         last = script[passed[-1] - 1].name if passed[-1] else "none"
         outcome = ", ".join(f"{k} {v:.3f}" for k, v in env.unwrapped.outcome().items())
         print(f"episode {episode} (seed {args.seed + episode}): {'success' if successes[-1] else 'failure'} "
-              f"after {steps} steps, {passed[-1]} of {len(script)} keyframes passed (last: {last}); {outcome}")
+              f"after {steps} steps, {passed[-1]} of {len(script)} keyframes passed (last: {last}; yaw off the "
+              f"expert's there by {' '.join(f'{e:+.0f}' for e in yaw_errors[-1]) or '-'} deg); {outcome}")
     env.close()
     print(f"success rate on {args.task}: {sum(successes)}/{len(successes)}")
+    for verdict, ok in (("successes", True), ("failures", False)):
+        errors = [abs(e) for errs, s in zip(yaw_errors, successes, strict=True) if s == ok for e in errs]
+        if errors:
+            print(f"median yaw error at the keyframes passed, {verdict}: {np.median(errors):.0f} deg")
     stopped = [p for ok, p in zip(successes, passed, strict=True) if not ok]
     if stopped:
         names = ["none", *(k.name for k in script)]  # a task's scripts differ between scenes in positions only

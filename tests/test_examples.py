@@ -38,9 +38,9 @@ def test_examples_generate_train_and_evaluate(tmp_path, capsys):
     assert float(re.search(r"differs by ([0-9.]+) mm", out).group(1)) < 0.01  # C4-equivariant keypose
     assert re.search(r"success rate on reach_target: [01]/1", out)
     # how far the episode got along the expert's script for its scene: reach_target's one keyframe, or none
-    episode = re.search(r"\): (success|failure) after \d+ steps, ([01]) of 1 keyframes passed \(last: (reach|none)\); "
-                        r"tcp_to_target (\S+)", out)
-    assert episode and (episode.group(2) == "1") == (episode.group(3) == "reach")
-    assert (float(episode.group(4)) < 0.02) == (episode.group(1) == "success")  # what the success test judged
+    episode = re.search(r"\): (success|failure) after \d+ steps, ([01]) of 1 keyframes passed \(last: (reach|none); "
+                        r"yaw off the expert's there by ([+-]\d+|-) deg\); tcp_to_target (\S+)", out)
+    assert episode and (episode.group(2) == "1") == (episode.group(3) == "reach") == (episode.group(4) != "-")
+    assert (float(episode.group(5)) < 0.02) == (episode.group(1) == "success")  # what the success test judged
     if episode.group(1) == "failure":
         assert f"failed episodes by the last keyframe passed: {episode.group(3)} 1" in out

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lerobot_hep.policy.geometry import to_pose10
-from lerobot_hep.sim.transforms import tool_down
+from lerobot_hep.sim.transforms import tool_down, wrap_angle
 
 
 @dataclass
@@ -84,26 +84,40 @@ class WaypointExpert:
         return a.copy()
 
 
-def keyframes_reached(keyframes: list[Keyframe], positions: np.ndarray, gripper_commands: np.ndarray,
-                      tolerance: float = 0.025, gripper_tolerance: float = 0.25) -> int:
-    """How many of a script's ``keyframes`` a rollout passed through, in order: where a policy's episode got to.
+def keyframe_passing_steps(keyframes: list[Keyframe], positions: np.ndarray, gripper_commands: np.ndarray,
+                           tolerance: float = 0.025, gripper_tolerance: float = 0.25) -> list[int]:
+    """The steps at which a rollout passed a script's ``keyframes``, in order: where a policy's episode got to.
 
     ``positions`` ``(T, 3)``: the TCP after each step; ``gripper_commands`` ``(T,)``: the gripper command of the
     action that led there. Keyframe ``i`` counts once keyframes ``0 .. i-1`` have and a later step has the TCP within
     ``tolerance`` metres of its position with a command within ``gripper_tolerance`` of its gripper (the command, not
     the reading: fingers closed on a block read about half way; so a grasp and the close that follows it at the same
-    place are told apart). Yaw is not compared. Invariant under T(3) x SO(2) when the keyframes and the positions
-    move together.
+    place are told apart). Yaw is not compared (:func:`keyframe_yaw_errors` does). Invariant under T(3) x SO(2) when
+    the keyframes and the positions move together.
     """
     positions, commands = np.asarray(positions, dtype=np.float64), np.asarray(gripper_commands, dtype=np.float64)
     if positions.ndim != 2 or positions.shape[1] != 3 or commands.shape != positions.shape[:1]:
         raise ValueError(f"positions must be (T, 3) and gripper_commands (T,), got {positions.shape} and "
                          f"{commands.shape}")
-    reached = 0
-    for position, command in zip(positions, commands, strict=True):
-        while reached < len(keyframes) and (
-            np.linalg.norm(position - np.asarray(keyframes[reached].pos)) <= tolerance
-            and abs(command - keyframes[reached].gripper) <= gripper_tolerance
+    steps: list[int] = []
+    for step, (position, command) in enumerate(zip(positions, commands, strict=True)):
+        while len(steps) < len(keyframes) and (
+            np.linalg.norm(position - np.asarray(keyframes[len(steps)].pos)) <= tolerance
+            and abs(command - keyframes[len(steps)].gripper) <= gripper_tolerance
         ):
-            reached += 1
-    return reached
+            steps.append(step)
+    return steps
+
+
+def keyframes_reached(keyframes: list[Keyframe], positions: np.ndarray, gripper_commands: np.ndarray,
+                      tolerance: float = 0.025, gripper_tolerance: float = 0.25) -> int:
+    """How many of a script's ``keyframes`` a rollout passed through, in order (:func:`keyframe_passing_steps`)."""
+    return len(keyframe_passing_steps(keyframes, positions, gripper_commands, tolerance, gripper_tolerance))
+
+
+def keyframe_yaw_errors(keyframes: list[Keyframe], steps: list[int], yaws: np.ndarray) -> np.ndarray:
+    """``(len(steps),)`` the TCP's yaw (radians; ``yaws`` ``(T,)`` after each step) where it passed each keyframe
+    (``steps`` from :func:`keyframe_passing_steps`) minus that keyframe's, wrapped to ``[-pi/2, pi/2)``: the
+    two-finger gripper is the same turned by half a turn. Invariant under rotations about z of the whole rollout."""
+    yaws = np.asarray(yaws, dtype=np.float64)
+    return np.array([wrap_angle(yaws[step] - keyframes[i].yaw, np.pi) for i, step in enumerate(steps)])

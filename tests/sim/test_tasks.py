@@ -6,7 +6,12 @@ import pytest
 pytest.importorskip("mujoco")
 
 from lerobot_hep.policy.geometry import from_pose10  # noqa: E402
-from lerobot_hep.sim.expert import Keyframe, keyframes_reached  # noqa: E402
+from lerobot_hep.sim.expert import (  # noqa: E402
+    Keyframe,
+    keyframe_passing_steps,
+    keyframe_yaw_errors,
+    keyframes_reached,
+)
 from lerobot_hep.sim.registration import TASK_NAMES  # noqa: E402
 from lerobot_hep.sim.scene import UR5eScene  # noqa: E402
 from lerobot_hep.sim.tasks import TASKS, make_task  # noqa: E402
@@ -46,6 +51,10 @@ def test_expert_succeeds(name):
             # a keyframe's hold ends has passed exactly the keyframes up to that one.
             after = np.r_[states[1:, :3], scene.ee_pose()[0][None]]  # the TCP after each step
             assert keyframes_reached(expert.keyframes, after, actions[:, 9]) == len(expert.keyframes)
+            # and where it passes each keyframe it commands the keyframe's yaw, to within a few degrees (still turning)
+            yaws = np.array([np.arctan2(r[1, 0], r[0, 0]) for r in (from_pose10(a)[1] for a in actions)])
+            passing = keyframe_passing_steps(expert.keyframes, after, actions[:, 9])
+            assert np.abs(np.degrees(keyframe_yaw_errors(expert.keyframes, passing, yaws))).max() < 5
             for k, end in enumerate(expert.keyframe_steps):
                 assert keyframes_reached(expert.keyframes, after[:end + 1], actions[:end + 1, 9]) == k + 1, k
             if name == "slide_block":  # the expert's push ends on the goal, not just inside the tolerance
@@ -94,6 +103,20 @@ def test_keyframes_reached_counts_in_order_and_is_invariant():
     assert keyframes_reached(moved, move(path), grip) == 4
     with pytest.raises(ValueError, match="positions must be"):
         keyframes_reached(kfs, path[:, :2], grip)
+
+
+def test_keyframe_yaw_errors_are_taken_where_each_keyframe_was_passed_modulo_a_half_turn():
+    kfs = [Keyframe((0.5, 0.0, 0.1), 0.3, 0.0), Keyframe((0.5, 0.0, 0.02), 0.3, 0.0),
+           Keyframe((0.5, 0.0, 0.02), 0.3, 1.0)]
+    path = np.array([[0.45, 0.0, 0.3], [0.5, 0.01, 0.1], [0.5, 0.0, 0.03], [0.5, 0.0, 0.03]])
+    grip = np.array([0.0, 0.0, 0.0, 0.9])
+    steps = keyframe_passing_steps(kfs, path, grip)
+    assert steps == [1, 2, 3]
+    yaws = np.array([2.0, 0.3 + 0.1, 0.3 - 0.2 + np.pi, 0.3 + 1.7])  # a half turn off is no error for two fingers
+    assert np.allclose(keyframe_yaw_errors(kfs, steps, yaws), [0.1, -0.2, 1.7 - np.pi])
+    turned = [Keyframe(k.pos, k.yaw + 1.1, k.gripper) for k in kfs]  # the rollout and script turned together
+    assert np.allclose(keyframe_yaw_errors(turned, steps, yaws + 1.1), keyframe_yaw_errors(kfs, steps, yaws))
+    assert keyframe_yaw_errors(kfs, steps[:1], yaws).shape == (1,)
 
 
 def test_keyframes_are_still_with_stable_gripper():
