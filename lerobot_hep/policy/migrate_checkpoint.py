@@ -52,8 +52,8 @@ def migrate_checkpoint(pretrained_model: str | Path) -> list[str]:
         raise ValueError(f"{path} is a {config.get('type')!r} policy's config, not HEP's")
     rewritten = {path: migrated_config(config)}
     train_path = directory / "train_config.json"
-    if train_path.is_file() and json.loads(train_path.read_text()).get("policy"):
-        train = json.loads(train_path.read_text())
+    train = json.loads(train_path.read_text()) if train_path.is_file() else {}
+    if train.get("policy"):
         policy, dropped = migrated_config(train["policy"])
         rewritten[train_path] = ({**train, "policy": policy}, dropped)
     for target, (content, dropped) in rewritten.items():  # every file checked before any is written

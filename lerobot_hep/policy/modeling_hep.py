@@ -151,14 +151,13 @@ class HEPPolicy(PreTrainedPolicy):
     @float32_on_cpu
     def predict_keypose(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, 3)`` high-level keypose ``t_high`` in the robot-base frame (metres)."""
-        states = self._states(batch) if self.config.keypose_gripper_input else None
-        return self.planner.plan_keypose(batch[OBS_POINT_CLOUD], states)[0]
+        return self.planner.plan_keypose(*self._high_level_inputs(batch))[0]
 
     @torch.no_grad()
     @float32_on_cpu
     def keypose_heatmap(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, G, G, G)`` keypose probabilities over the workspace grid, indexed (x, y, z) (for visualization)."""
-        return _heatmap(self._keypose_logits(batch))
+        return _heatmap(self.planner.keypose_logits(*self._high_level_inputs(batch)))
 
     @property
     def last_keypose_heatmap(self) -> Tensor | None:
@@ -167,9 +166,9 @@ class HEPPolicy(PreTrainedPolicy):
         return None if self._last_keypose_logits is None else _heatmap(self._last_keypose_logits)
 
     # --- helpers -----------------------------------------------------------------------------------------------------
-    def _keypose_logits(self, batch: dict[str, Tensor]) -> Tensor:
-        states = self._states(batch) if self.config.keypose_gripper_input else None
-        return self.planner.keypose_logits(batch[OBS_POINT_CLOUD], states)
+    def _high_level_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
+        """The cloud, and the state history where the high level reads it (``keypose_gripper_input``)."""
+        return batch[OBS_POINT_CLOUD], self._states(batch) if self.config.keypose_gripper_input else None
 
     def _augment(self, cloud: Tensor, poses: list[Tensor], keypose: Tensor) -> tuple[Tensor, list[Tensor], Tensor]:
         """A random yaw about the workspace axis and sub-voxel shift per sample (augmentation.py); a sample whose
