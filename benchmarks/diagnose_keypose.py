@@ -27,10 +27,11 @@ The ranges are those at the rule training uses (``still_tolerance_used`` and ``m
 those ``keyframe_make_consistent`` picked).
 
 ``--checkpoint DIR`` judges a trained policy on held-out demos instead (``--root``, e.g. generated with other seeds):
-one row with the keypose error (mean, 90th percentile, share of frames off by more than one voxel side, and the
+one row with the keypose error (mean, median, 90th percentile, share of frames off by more than one voxel side, and the
 shares of those that land on an earlier or a later keyframe of their episode instead) and the position error
-of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones), sampled from
-the predicted keypose and from the demonstrated one; ``--set``
+of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones) and their yaw
+error (median over frames, degrees modulo the gripper's half turn; also by the label's place among the episode's
+keyframes, ``"0"``: the first), sampled from the predicted keypose and from the demonstrated one; ``--set``
 then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or how the keypose
 is planned (``--set keypose_ensemble=16``).
 """
@@ -39,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 
@@ -170,10 +172,12 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
     ``use_ema``), the high level's keypose feeding the low level as in :meth:`HEPPolicy.predict_action_chunk`."""
     c, table, planner = policy.config, policy._keyframe_table(), policy.planner
     keypose_err, action_err, indices, predicted = [], {"predicted": [], "demonstrated": []}, [], []
+    yaw_err = {"predicted": [], "demonstrated": []}
     for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
         index, obs = batch["index"], pre({k: batch[k] for k in (OBS_POINT_CLOUD, OBS_STATE)})
         states = policy.dataset_state_history(index)
-        target = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps, :3]
+        demonstrated = table.closed_loop_actions(index, c.horizon)[:, : c.n_action_steps]
+        target = demonstrated[..., :3]
         truth = table.keypose(index)
         indices.append(index)
         predicted.append(planner.plan_keypose(obs[OBS_POINT_CLOUD], states)[0])
@@ -181,17 +185,39 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):
             actions, _ = planner.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
+            yaw_err[name].append(yaw_difference(actions[:, : c.n_action_steps], demonstrated).abs())
     keypose_err = torch.cat(keypose_err)
     row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),
            "keypose_error_m_median": float(keypose_err.median()),
            "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
            "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean()),
            **keyframe_confusions(table, torch.cat(indices), torch.cat(predicted), c.keypose_resolution)}
+    places = label_places(table, torch.cat(indices))
     for name, errs in action_err.items():
         e = torch.cat(errs)
         row[f"action_error_m/{name}_keypose"] = float(e.mean())
         row[f"last_action_error_m/{name}_keypose"] = float(e[:, -1].mean())
+        yaw = torch.cat(yaw_err[name]).mean(-1)  # per frame, over its executed steps
+        row[f"action_yaw_error_deg/{name}_keypose"] = float(yaw.median())
+        row[f"action_yaw_error_deg_by_label/{name}_keypose"] = {
+            str(p): float(yaw[places == p].median()) for p in places.unique().tolist()}
     return row
+
+
+def yaw_difference(poses: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    """``(..., D)`` pose10 poses -> ``(...)`` degrees by which their yaw (the end effector's x axis in the plane)
+    differs from ``reference``'s, modulo the two-finger gripper's half turn: in ``[-90, 90)``."""
+    yaw = torch.atan2(poses[..., 4], poses[..., 3]) - torch.atan2(reference[..., 4], reference[..., 3])
+    return torch.rad2deg(torch.remainder(yaw + math.pi / 2, math.pi) - math.pi / 2)
+
+
+def label_places(table, index: torch.Tensor) -> torch.Tensor:
+    """``(F,)`` the place of each frame's label among its episode's keyframe targets (0: the first)."""
+    places = torch.empty(len(index), dtype=torch.long)
+    for n, i in enumerate(index.tolist()):
+        start, end = int(table.episode_start[i]), int(table.episode_end[i])
+        places[n] = int((torch.unique(table.next_keyframe[start : end + 1]) < table.next_keyframe[i]).sum())
+    return places
 
 
 def module_groups(policy: HEPPolicy) -> dict[str, list[torch.nn.Parameter]]:

@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -84,8 +85,24 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
     # untrained (the keypose head starts at zero logits): most frames are more than a voxel off, the 90th percentile too
     assert 0.5 < row["keypose_frames_over_one_voxel"] <= 1
     assert row["keypose_error_m_p90"] > policy.config.keypose_resolution  # the largest voxel edge
+    for name in ("predicted", "demonstrated"):
+        by_label = row[f"action_yaw_error_deg_by_label/{name}_keypose"]
+        assert 0 <= row[f"action_yaw_error_deg/{name}_keypose"] <= 90 and set(by_label) <= {"0", "1", "2", "3"}
+        assert all(0 <= v <= 90 for v in by_label.values()) and by_label
     far = row["keypose_frames_over_one_voxel"]
     assert row["keypose_far_frames_at_an_earlier_keyframe"] + row["keypose_far_frames_at_a_later_keyframe"] <= far
+
+
+def test_yaw_difference_is_taken_modulo_a_half_turn():
+    def pose(yaw):
+        p = torch.zeros(10)
+        p[3], p[4] = math.cos(yaw), math.sin(yaw)
+        return p
+
+    reference = torch.stack([pose(0.3)] * 4)
+    poses = torch.stack([pose(0.3 + 0.2), pose(0.3 - 0.5), pose(0.3 + math.pi + 0.1), pose(0.3 + 1.7)])
+    assert torch.allclose(diagnose.yaw_difference(poses, reference),
+                          torch.rad2deg(torch.tensor([0.2, -0.5, 0.1, 1.7 - math.pi])), atol=1e-4)
 
 
 def test_keyframe_confusions_tell_earlier_and_later_keyframes_from_elsewhere(dataset):
