@@ -53,6 +53,7 @@ from tqdm import tqdm
 
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.policy.configuration_hep import HEPConfig
+from lerobot_hep.policy.geometry import pose10_yaw
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 from lerobot_hep.policy.voxelize import voxel_index
@@ -145,15 +146,12 @@ def keyframe_confusions(table, index: torch.Tensor, predicted: torch.Tensor, res
     (``"2"``: the third), each as ``[at an earlier target, at a later one, elsewhere]``."""
     earlier = later = 0
     by_label: dict[str, list[int]] = {}
-    targets_of: dict[int, torch.Tensor] = {}  # episode start -> its keyframe targets (frame indices), found once
+    targets_of: dict[int, torch.Tensor] = {}
     for i, p in zip(index.tolist(), predicted, strict=True):
         label = table.next_keyframe[i]
         if (table.actions[label, :3] - p).norm() <= resolution:
             continue
-        start, end = int(table.episode_start[i]), int(table.episode_end[i])
-        if start not in targets_of:
-            targets_of[start] = torch.unique(table.next_keyframe[start : end + 1])
-        targets = targets_of[start]
+        targets = episode_targets(table, i, targets_of)
         distance = (table.actions[targets, :3] - p).norm(dim=-1)
         nearest = targets[distance.argmin()]  # the nearest target decides, if it is within a voxel
         kind = 2 if distance.min() > resolution else int(nearest > label)
@@ -207,17 +205,24 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
 def yaw_difference(poses: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
     """``(..., D)`` pose10 poses -> ``(...)`` degrees by which their yaw (the end effector's x axis in the plane)
     differs from ``reference``'s, modulo the two-finger gripper's half turn: in ``[-90, 90)``."""
-    yaw = torch.atan2(poses[..., 4], poses[..., 3]) - torch.atan2(reference[..., 4], reference[..., 3])
+    yaw = pose10_yaw(poses) - pose10_yaw(reference)
     return torch.rad2deg(torch.remainder(yaw + math.pi / 2, math.pi) - math.pi / 2)
+
+
+def episode_targets(table, frame: int, cache: dict[int, torch.Tensor]) -> torch.Tensor:
+    """The keyframe targets (frame indices, in order) of ``frame``'s episode, found once per episode (``cache``:
+    episode start -> targets)."""
+    start = int(table.episode_start[frame])
+    if start not in cache:
+        cache[start] = torch.unique(table.next_keyframe[start : int(table.episode_end[frame]) + 1])
+    return cache[start]
 
 
 def label_places(table, index: torch.Tensor) -> torch.Tensor:
     """``(F,)`` the place of each frame's label among its episode's keyframe targets (0: the first)."""
-    places = torch.empty(len(index), dtype=torch.long)
-    for n, i in enumerate(index.tolist()):
-        start, end = int(table.episode_start[i]), int(table.episode_end[i])
-        places[n] = int((torch.unique(table.next_keyframe[start : end + 1]) < table.next_keyframe[i]).sum())
-    return places
+    cache: dict[int, torch.Tensor] = {}
+    return torch.tensor([int((episode_targets(table, i, cache) < table.next_keyframe[i]).sum())
+                         for i in index.tolist()], dtype=torch.long)
 
 
 def module_groups(policy: HEPPolicy) -> dict[str, list[torch.nn.Parameter]]:

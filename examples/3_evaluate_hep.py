@@ -36,7 +36,7 @@ from lerobot.policies.factory import make_pre_post_processors
 
 import lerobot_hep  # noqa: F401  (registers the gymnasium ids hep_sim/<task>-v0 and --policy.type=hep)
 from lerobot_hep.policy.augmentation import transform_scene
-from lerobot_hep.policy.geometry import from_pose10
+from lerobot_hep.policy.geometry import pose10_yaw
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.sim.expert import keyframe_passing_steps, keyframe_yaw_errors
 
@@ -87,8 +87,7 @@ def main(argv: list[str] | None = None) -> None:
                       f"planned t_high {_cm(policy.last_keypose[0])}")
             observation, _, terminated, truncated, info = env.step(action[0].numpy())
             positions.append(observation["agent_pos"][:3])
-            rotation = from_pose10(observation["agent_pos"])[1]
-            yaws.append(math.atan2(rotation[1, 0], rotation[0, 0]))
+            yaws.append(float(pose10_yaw(observation["agent_pos"])))
             grippers.append(float(action[0, 9]))
             done, steps = terminated or truncated, steps + 1
         successes.append(bool(info["is_success"]))

@@ -131,6 +131,13 @@ def to_pose10(pos, rot, gripper: float, dtype=np.float64) -> np.ndarray:
                            [float(gripper)]]).astype(dtype)
 
 
+def pose10_yaw(poses):
+    """Yaw (radians) of pose10 poses ``(..., 10)``, a NumPy array or a torch tensor: the direction of the end
+    effector's x axis in the plane, ``atan2(R10, R00)``."""
+    atan2 = torch.atan2 if isinstance(poses, Tensor) else np.arctan2
+    return atan2(poses[..., 4], poses[..., 3])
+
+
 def from_pose10(vec) -> tuple[np.ndarray, np.ndarray, float]:
     """``(10,)`` pose10 -> ``(pos (3,), rot (3, 3), gripper)``, float64. The rotation is the nearest one to the
     stored rows, orthonormalized symmetrically as :func:`rot6d_to_matrix` does; unnormalized rows are fine."""

@@ -174,11 +174,11 @@ class HEPPolicy(PreTrainedPolicy):
         """A random yaw about the workspace axis and sub-voxel shift per sample (augmentation.py); a sample whose
         keypose would leave the workspace grid keeps its scene as it is (its label would be clamped)."""
         c, lo, hi = self.config, self.model.workspace_min, self.model.workspace_max
-        center = (lo + hi) / 2
         yaw, shift = random_scene_transforms(
-            keypose.shape[0], c.augment_yaw_deg, c.augment_shift_voxels * (hi - lo) / c.grid_size, keypose.device
+            keypose.shape[0], c.augment_yaw_deg, c.augment_shift_voxels * self.model.voxel_size, keypose.device
         )
-        out_cloud, out_poses, out_keypose = transform_scene(cloud, poses, keypose, c.layout, center, yaw, shift)
+        out_cloud, out_poses, out_keypose = transform_scene(cloud, poses, keypose, c.layout,
+                                                            self.model.workspace_center, yaw, shift)
         stay = ~((out_keypose >= lo) & (out_keypose < hi)).all(-1)
         for out, original in zip([out_cloud, *out_poses, out_keypose], [cloud, *poses, keypose], strict=True):
             out[stay] = original[stay]
@@ -356,6 +356,16 @@ class HEPModel(nn.Module):
         self.register_load_state_dict_pre_hook(_refuse_version_0_1_checkpoints)
         self.register_load_state_dict_post_hook(lambda module, _keys: module._refresh_cached_filters())
 
+    @property
+    def workspace_center(self) -> Tensor:
+        """``(3,)`` centre of the workspace box: the grid's rotations turn about the vertical axis through it."""
+        return (self.workspace_min + self.workspace_max) / 2
+
+    @property
+    def voxel_size(self) -> Tensor:
+        """``(3,)`` a high-level voxel's edge per axis (metres)."""
+        return (self.workspace_max - self.workspace_min) / self.config.grid_size
+
     def train(self, mode: bool = True) -> HEPModel:
         super().train(mode)  # escnn (re)builds its eval-mode filter buffers here
         self._persist_learned_buffers_only()
@@ -428,8 +438,8 @@ class HEPModel(nn.Module):
         copies = self.config.keypose_ensemble
         if copies == 1:
             return self.keypose(logits), logits
-        c, center = self.config, (self.workspace_min + self.workspace_max) / 2
-        yaw, shift = ensemble_placements(copies, c.group_order, (self.workspace_max - self.workspace_min) / c.grid_size)
+        c, center = self.config, self.workspace_center
+        yaw, shift = ensemble_placements(copies, c.group_order, self.voxel_size)
         placed = place_copies(cloud, center, yaw.to(cloud.dtype), shift.to(cloud.dtype))
         placed_states = None if states is None else states.repeat_interleave(copies, 0)
         keyposes = return_keyposes(self.keypose(self.keypose_logits(placed, placed_states)), center, yaw, shift)
@@ -440,7 +450,7 @@ class HEPModel(nn.Module):
         """``(B, 3)`` origin of the low level's frame: the keypose, or the workspace centre without Frame Transfer."""
         if self.config.use_frame_transfer:
             return keypose
-        return ((self.workspace_min + self.workspace_max) / 2).expand_as(keypose)
+        return self.workspace_center.expand_as(keypose)
 
     def to_low_frame(self, poses: Tensor, origin: Tensor) -> Tensor:
         """Absolute poses ``(B, T, D)`` -> keypose frame, positions divided by ``translation_scale``."""
@@ -495,8 +505,8 @@ class HEPModel(nn.Module):
             torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3),
             self.workspace_min, self.workspace_max, g,
         )
-        size = (self.workspace_max - self.workspace_min) / g
-        d2 = (((centres.unsqueeze(0) - keypose.unsqueeze(1)) / size) ** 2).sum(-1)  # (B, G^3) squared voxel distance
+        # (B, G^3) squared distance in voxels
+        d2 = (((centres.unsqueeze(0) - keypose.unsqueeze(1)) / self.voxel_size) ** 2).sum(-1)
         return (-d2 / (2 * c.keypose_target_sigma**2)).softmax(-1)
 
     def low_level_loss(self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor) -> Tensor:

@@ -5,7 +5,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from lerobot_hep.policy.geometry import from_pose10  # noqa: E402
+from lerobot_hep.policy.geometry import from_pose10, pose10_yaw  # noqa: E402
 from lerobot_hep.sim.expert import (  # noqa: E402
     Keyframe,
     keyframe_passing_steps,
@@ -52,7 +52,7 @@ def test_expert_succeeds(name):
             after = np.r_[states[1:, :3], scene.ee_pose()[0][None]]  # the TCP after each step
             assert keyframes_reached(expert.keyframes, after, actions[:, 9]) == len(expert.keyframes)
             # and where it passes each keyframe it commands the keyframe's yaw, to within a few degrees (still turning)
-            yaws = np.array([np.arctan2(r[1, 0], r[0, 0]) for r in (from_pose10(a)[1] for a in actions)])
+            yaws = pose10_yaw(actions)
             passing = keyframe_passing_steps(expert.keyframes, after, actions[:, 9])
             assert np.abs(np.degrees(keyframe_yaw_errors(expert.keyframes, passing, yaws))).max() < 5
             for k, end in enumerate(expert.keyframe_steps):
