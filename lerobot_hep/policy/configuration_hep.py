@@ -11,7 +11,8 @@ gradient clipping, the warm-up + cosine schedule, the keypose head's training (`
 ``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
 measured both) and noise on the keypose the low level trains around (``low_level_keypose_noise``, off:
-``benchmarks/results/diagnose/README.md`` has the row that tried it), and the planning-time keypose ensemble
+``benchmarks/results/diagnose/README.md`` has the row that tried it) or on the rotation of its states
+(``low_level_state_yaw_noise``, off), and the planning-time keypose ensemble
 (``keypose_ensemble``, off: ``keypose_ensemble.py``). The defaults are GPU settings;
 ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart, trained under bfloat16
 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic.
@@ -139,6 +140,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     n_groups: int = 8  # GroupNorm groups in the 1-D U-Net
     translation_scale: float = 0.1  # metres that map to 1.0 in the keypose frame (keeps diffusion targets O(1))
     low_level_keypose_noise: float = 0.0  # std (m, per axis) of noise on the keypose the low level trains on (0: exact)
+    low_level_state_yaw_noise: float = 0.0  # std (rad) of a random turn of the low level's training states' rotation
 
     # --- Ablations (paper section 5.4) ------------------------------------------------------------------------------
     use_equivariance: bool = True  # False: same networks on the trivial group C1, widths multiplied by group_order
@@ -228,6 +230,12 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
         if self.low_level_keypose_noise < 0:
             raise ValueError(f"low_level_keypose_noise must be >= 0 (0: the exact keypose), "
                              f"got {self.low_level_keypose_noise}")
+        if self.low_level_state_yaw_noise < 0:
+            raise ValueError(f"low_level_state_yaw_noise must be >= 0 (0: the states as recorded), "
+                             f"got {self.low_level_state_yaw_noise}")
+        if self.low_level_state_yaw_noise > 0 and self.action_layout != "pose10":
+            raise ValueError(f"low_level_state_yaw_noise turns the end-effector rotation, which action_layout "
+                             f"{self.action_layout!r} does not hold: use pose10 or set it to 0")
         if not 0 <= self.augment_yaw_deg <= 180:
             raise ValueError(f"augment_yaw_deg must be in [0, 180] (180: the full circle), got {self.augment_yaw_deg}")
         if self.keypose_ensemble not in ENSEMBLE_SIZES:

@@ -440,3 +440,33 @@ def test_low_level_keypose_noise_moves_the_low_levels_training_frame_only():
     assert not torch.allclose(low, exact_low, rtol=1e-3), "the noise did not move the low level's frame"
     with pytest.raises(ValueError, match="low_level_keypose_noise"):
         make_config(low_level_keypose_noise=-0.01)
+
+
+def test_low_level_state_yaw_noise_turns_the_low_levels_state_rotations_only():
+    noise_std = 0.8
+    model = HEPPolicy(make_config(low_level_state_yaw_noise=noise_std)).model
+    cloud, states = (t.float() for t in block_scenes())
+    actions = states[:, -1:].expand(-1, model.config.horizon, -1).contiguous()
+    keypose = cloud[:, 0, :3].clone()
+
+    def losses(low_states):
+        """The high level on the recorded states, then the low level on ``low_states(states)``, drawing the random
+        numbers in compute_loss's order (the voxelizer's subsets, the yaw, the diffusion noise)."""
+        torch.manual_seed(3)
+        high, _ = model.high_level_loss(cloud, keypose, states)
+        return high, model.low_level_loss(cloud, low_states(states), actions, keypose)
+
+    def turned(x):
+        return POSE10.rotate_orientation_z(x, noise_std * torch.randn(x.shape[0], 1))
+
+    torch.manual_seed(3)
+    high, low, _ = model.compute_loss(cloud, states, actions, keypose)
+    turned_high, turned_low = losses(turned)
+    plain_high, plain_low = losses(lambda x: (torch.randn(x.shape[0], 1), x)[1])  # same draws, states as recorded
+    assert torch.equal(high, turned_high) and torch.equal(high, plain_high)
+    assert torch.allclose(low, turned_low, rtol=1e-6), (low, turned_low)
+    assert not torch.allclose(low, plain_low, rtol=1e-3), "the noise did not turn the low level's states"
+    with pytest.raises(ValueError, match="low_level_state_yaw_noise must be >= 0"):
+        make_config(low_level_state_yaw_noise=-0.1)
+    with pytest.raises(ValueError, match="does not hold"):
+        make_config(low_level_state_yaw_noise=0.5, action_layout="xyz_gripper")
