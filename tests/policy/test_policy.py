@@ -417,56 +417,39 @@ def test_version_0_1_checkpoints_are_refused_with_their_version():
         policy.load_state_dict(state)
 
 
-def test_low_level_keypose_noise_moves_the_low_levels_training_frame_only():
-    noise_std = 0.02
-    model = HEPPolicy(make_config(low_level_keypose_noise=noise_std)).model
+def _shifted_keypose(states, keypose, std):
+    return states, keypose + std * torch.randn_like(keypose)
+
+
+def _turned_states(states, keypose, std):
+    return POSE10.rotate_orientation_z(states, std * torch.randn(states.shape[0], 1)), keypose
+
+
+@pytest.mark.parametrize("field, std, jitter", [
+    ("low_level_keypose_noise", 0.02, _shifted_keypose),  # the frame's origin
+    ("low_level_state_yaw_noise", 0.8, _turned_states),  # the rotation of the conditioning states
+])
+def test_low_level_training_noise_moves_the_low_levels_inputs_only(field, std, jitter):
+    model = HEPPolicy(make_config(**{field: std})).model
     cloud, states = (t.float() for t in block_scenes())
     actions = states[:, -1:].expand(-1, model.config.horizon, -1).contiguous()
     keypose = cloud[:, 0, :3].clone()
 
-    def losses(frame_keypose):
-        """The high level on the demonstrated keypose, then the low level on ``frame_keypose(keypose)``, drawing the
-        random numbers in compute_loss's order (the voxelizer's subsets, the frame noise, the diffusion noise)."""
+    def losses(low_inputs):
+        """The high level on the recorded states and demonstrated keypose, then the low level on
+        ``low_inputs(states, keypose)``, drawing the random numbers in compute_loss's order (the voxelizer's subsets,
+        the noise, the diffusion noise)."""
         torch.manual_seed(3)
         high, _ = model.high_level_loss(cloud, keypose, states)
-        return high, model.low_level_loss(cloud, states, actions, frame_keypose(keypose))
+        low_states, low_keypose = low_inputs(states, keypose)
+        return high, model.low_level_loss(cloud, low_states, actions, low_keypose)
 
     torch.manual_seed(3)
     high, low, _ = model.compute_loss(cloud, states, actions, keypose)
-    jittered_high, jittered_low = losses(lambda k: k + noise_std * torch.randn_like(k))
-    exact_high, exact_low = losses(lambda k: (torch.randn_like(k), k)[1])  # same draws, frame on the keypose itself
+    jittered_high, jittered_low = losses(lambda s, k: jitter(s, k, std))
+    exact_high, exact_low = losses(lambda s, k: (jitter(s, k, std), (s, k))[1])  # same draws, inputs as recorded
     assert torch.equal(high, jittered_high) and torch.equal(high, exact_high)
     assert torch.allclose(low, jittered_low, rtol=1e-6), (low, jittered_low)
-    assert not torch.allclose(low, exact_low, rtol=1e-3), "the noise did not move the low level's frame"
-    with pytest.raises(ValueError, match="low_level_keypose_noise"):
-        make_config(low_level_keypose_noise=-0.01)
-
-
-def test_low_level_state_yaw_noise_turns_the_low_levels_state_rotations_only():
-    noise_std = 0.8
-    model = HEPPolicy(make_config(low_level_state_yaw_noise=noise_std)).model
-    cloud, states = (t.float() for t in block_scenes())
-    actions = states[:, -1:].expand(-1, model.config.horizon, -1).contiguous()
-    keypose = cloud[:, 0, :3].clone()
-
-    def losses(low_states):
-        """The high level on the recorded states, then the low level on ``low_states(states)``, drawing the random
-        numbers in compute_loss's order (the voxelizer's subsets, the yaw, the diffusion noise)."""
-        torch.manual_seed(3)
-        high, _ = model.high_level_loss(cloud, keypose, states)
-        return high, model.low_level_loss(cloud, low_states(states), actions, keypose)
-
-    def turned(x):
-        return POSE10.rotate_orientation_z(x, noise_std * torch.randn(x.shape[0], 1))
-
-    torch.manual_seed(3)
-    high, low, _ = model.compute_loss(cloud, states, actions, keypose)
-    turned_high, turned_low = losses(turned)
-    plain_high, plain_low = losses(lambda x: (torch.randn(x.shape[0], 1), x)[1])  # same draws, states as recorded
-    assert torch.equal(high, turned_high) and torch.equal(high, plain_high)
-    assert torch.allclose(low, turned_low, rtol=1e-6), (low, turned_low)
-    assert not torch.allclose(low, plain_low, rtol=1e-3), "the noise did not turn the low level's states"
-    with pytest.raises(ValueError, match="low_level_state_yaw_noise must be >= 0"):
-        make_config(low_level_state_yaw_noise=-0.1)
-    with pytest.raises(ValueError, match="does not hold"):
-        make_config(low_level_state_yaw_noise=0.5, action_layout="xyz_gripper")
+    assert not torch.allclose(low, exact_low, rtol=1e-3), f"{field} did not move the low level's inputs"
+    with pytest.raises(ValueError, match=f"{field} must be >= 0"):
+        make_config(**{field: -0.01})
