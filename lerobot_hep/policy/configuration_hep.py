@@ -12,7 +12,7 @@ gradient clipping, the warm-up + cosine schedule, the keypose head's training (`
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
 measured both) and noise on the keypose the low level trains around (``low_level_keypose_noise``, off:
 ``benchmarks/results/diagnose/README.md`` has the row that tried it) or on the rotation of its states
-(``low_level_state_yaw_noise``, off), and the planning-time keypose ensemble
+(``low_level_state_yaw_noise``, off: docs/design.md says why), and the planning-time keypose ensemble
 (``keypose_ensemble``, off: ``keypose_ensemble.py``). The defaults are GPU settings;
 ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart, trained under bfloat16
 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic.
