@@ -529,9 +529,10 @@ class HEPModel(nn.Module):
         (the actions stay the demonstrated ones): it learns to reach them from a t_high that is off by about that
         much, as the high level's argmax is at planning time. With ``low_level_state_yaw_noise > 0`` the rotation of
         the states it is conditioned on is turned about z by a Gaussian angle per sample (positions stay): the
-        demonstrations' next rotation is nearly always the current one, and this keeps the low level from copying
-        it instead of reading the target's from the cloud. Both noises' laws are rotation invariant (turns about z
-        commute), so the training distribution keeps the T(3) x SO(2) symmetry.
+        demonstrations' next rotation is nearly always the current one, and this was meant to keep the low level
+        from copying it instead of reading the target's from the cloud (measured: it does not, docs/design.md).
+        Both noises' laws are rotation invariant (turns about z commute), so the training distribution keeps the
+        T(3) x SO(2) symmetry.
 
         Args:
             cloud: ``(B, N, 6)``; states: ``(B, n_state_history, D)``; actions: ``(B, horizon, D)`` absolute targets;
