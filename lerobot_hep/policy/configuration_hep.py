@@ -233,9 +233,9 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
         if self.low_level_state_yaw_noise < 0:
             raise ValueError(f"low_level_state_yaw_noise must be >= 0 (0: the states as recorded), "
                              f"got {self.low_level_state_yaw_noise}")
-        if self.low_level_state_yaw_noise > 0 and self.action_layout != "pose10":
+        if self.low_level_state_yaw_noise > 0 and len(self.layout.vector_starts) < 2:  # a position, no rotation
             raise ValueError(f"low_level_state_yaw_noise turns the end-effector rotation, which action_layout "
-                             f"{self.action_layout!r} does not hold: use pose10 or set it to 0")
+                             f"{self.action_layout!r} does not hold: use one with a rotation (pose10) or set it to 0")
         if not 0 <= self.augment_yaw_deg <= 180:
             raise ValueError(f"augment_yaw_deg must be in [0, 180] (180: the full circle), got {self.augment_yaw_deg}")
         if self.keypose_ensemble not in ENSEMBLE_SIZES:
