@@ -31,7 +31,8 @@ one row with the keypose error (mean, median, 90th percentile, share of frames o
 shares of those that land on an earlier or a later keyframe of their episode instead) and the position error
 of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones) and their yaw
 error (median over frames, degrees modulo the gripper's half turn; also by the label's place among the episode's
-keyframes, ``"0"``: the first), sampled from the predicted keypose and from the demonstrated one; ``--set``
+keyframes, ``"0"``: the first; and at each episode's first frame the last executed action's, the turn a rollout
+makes from its still start), sampled from the predicted keypose and from the demonstrated one; ``--set``
 then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or how the keypose
 is planned (``--set keypose_ensemble=16``).
 """
@@ -58,6 +59,7 @@ from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 from lerobot_hep.policy.voxelize import voxel_index
 from lerobot_hep.presets import preset_path
+from lerobot_hep.sim.transforms import wrap_angle
 
 # The gripper input tells two frames apart where it differs by more than this: a quarter of its normalized range.
 GRIPPER_INPUT_DIFFERENCE = 0.5
@@ -190,7 +192,9 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
            "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
            "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean()),
            **keyframe_confusions(table, torch.cat(indices), torch.cat(predicted), c.keypose_resolution)}
-    places = label_places(table, torch.cat(indices))
+    index = torch.cat(indices)
+    places = label_places(table, index)
+    starts = index == table.episode_start[index]  # where a rollout's yaw is chosen: from a still, unturned history
     for name, errs in action_err.items():
         e = torch.cat(errs)
         row[f"action_error_m/{name}_keypose"] = float(e.mean())
@@ -199,14 +203,15 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         row[f"action_yaw_error_deg/{name}_keypose"] = float(yaw.median())
         row[f"action_yaw_error_deg_by_label/{name}_keypose"] = {
             str(p): float(yaw[places == p].median()) for p in places.unique().tolist()}
+        row[f"last_action_yaw_error_deg_at_episode_start/{name}_keypose"] = float(
+            torch.cat(yaw_err[name])[starts, -1].median())
     return row
 
 
 def yaw_difference(poses: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
     """``(..., D)`` pose10 poses -> ``(...)`` degrees by which their yaw (the end effector's x axis in the plane)
     differs from ``reference``'s, modulo the two-finger gripper's half turn: in ``[-90, 90)``."""
-    yaw = pose10_yaw(poses) - pose10_yaw(reference)
-    return torch.rad2deg(torch.remainder(yaw + math.pi / 2, math.pi) - math.pi / 2)
+    return torch.rad2deg(wrap_angle(pose10_yaw(poses) - pose10_yaw(reference), math.pi))
 
 
 def episode_targets(table, frame: int, cache: dict[int, torch.Tensor]) -> torch.Tensor:

@@ -89,6 +89,7 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
         by_label = row[f"action_yaw_error_deg_by_label/{name}_keypose"]
         assert 0 <= row[f"action_yaw_error_deg/{name}_keypose"] <= 90 and set(by_label) <= {"0", "1", "2", "3"}
         assert all(0 <= v <= 90 for v in by_label.values()) and by_label
+        assert 0 <= row[f"last_action_yaw_error_deg_at_episode_start/{name}_keypose"] <= 90
     far = row["keypose_frames_over_one_voxel"]
     assert row["keypose_far_frames_at_an_earlier_keyframe"] + row["keypose_far_frames_at_a_later_keyframe"] <= far
 

@@ -23,9 +23,10 @@ def tool_down(yaw: float) -> np.ndarray:
     return rot_z(yaw) @ TOOL_DOWN
 
 
-def wrap_angle(angle: float, period: float = 2 * np.pi) -> float:
-    """Wrap ``angle`` into ``[-period/2, period/2)`` (use ``period=pi/2`` for a cube, ``pi`` for a 2-finger grasp)."""
-    return float((angle + period / 2) % period - period / 2)
+def wrap_angle(angle, period: float = 2 * np.pi):
+    """Wrap ``angle`` (a float, array or tensor) into ``[-period/2, period/2)`` (use ``period=pi/2`` for a cube, ``pi``
+    for a 2-finger grasp)."""
+    return (angle + period / 2) % period - period / 2
 
 
 def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
