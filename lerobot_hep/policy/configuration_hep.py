@@ -10,12 +10,10 @@ gradient clipping, the warm-up + cosine schedule, the keypose head's training (`
 ``keypose_target_sigma``, ``keypose_gripper_input``;
 ``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
-measured both) and noise on the keypose the low level trains around (``low_level_keypose_noise``, off:
-``benchmarks/results/diagnose/README.md`` has the row that tried it) or on the rotation of its states
-(``low_level_state_yaw_noise``, off: docs/design.md says why), and the planning-time keypose ensemble
-(``keypose_ensemble``, off: ``keypose_ensemble.py``). The defaults are GPU settings;
-``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the quickstart, trained under bfloat16
-autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic.
+measured both) and the planning-time keypose ensemble (``keypose_ensemble``, off: ``keypose_ensemble.py``). The
+defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the
+quickstart, trained under bfloat16 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic. Options
+measured and removed are listed, with the commit whose code still runs each, in ``migrate_checkpoint.py``.
 """
 
 from __future__ import annotations
@@ -139,8 +137,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     kernel_size: int = 5  # 1-D U-Net convolution kernel
     n_groups: int = 8  # GroupNorm groups in the 1-D U-Net
     translation_scale: float = 0.1  # metres that map to 1.0 in the keypose frame (keeps diffusion targets O(1))
-    low_level_keypose_noise: float = 0.0  # std (m, per axis) of noise on the keypose the low level trains on (0: exact)
-    low_level_state_yaw_noise: float = 0.0  # std (rad) of a random turn of the low level's training states' rotation
 
     # --- Ablations (paper section 5.4) ------------------------------------------------------------------------------
     use_equivariance: bool = True  # False: same networks on the trivial group C1, widths multiplied by group_order
@@ -227,15 +223,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"keypose_logit_scale must be > 0, got {self.keypose_logit_scale}")
         if self.keypose_target_sigma < 0:
             raise ValueError(f"keypose_target_sigma must be >= 0 (0: one-hot target), got {self.keypose_target_sigma}")
-        if self.low_level_keypose_noise < 0:
-            raise ValueError(f"low_level_keypose_noise must be >= 0 (0: the exact keypose), "
-                             f"got {self.low_level_keypose_noise}")
-        if self.low_level_state_yaw_noise < 0:
-            raise ValueError(f"low_level_state_yaw_noise must be >= 0 (0: the states as recorded), "
-                             f"got {self.low_level_state_yaw_noise}")
-        if self.low_level_state_yaw_noise > 0 and len(self.layout.vector_starts) < 2:  # a position, no rotation
-            raise ValueError(f"low_level_state_yaw_noise turns the end-effector rotation, which action_layout "
-                             f"{self.action_layout!r} does not hold: use one with a rotation (pose10) or set it to 0")
         if not 0 <= self.augment_yaw_deg <= 180:
             raise ValueError(f"augment_yaw_deg must be in [0, 180] (180: the full circle), got {self.augment_yaw_deg}")
         if self.keypose_ensemble not in ENSEMBLE_SIZES:

@@ -64,19 +64,10 @@ class PoseLayout:
         Every vector field ``(a, b)`` becomes ``(cos a - sin b, sin a + cos b)``; scalars are unchanged. This is
         exactly how rotating the scene acts on positions and on the end-effector rotation ``R -> Rz R``.
         """
-        return self._rotate_fields(x, angle, self.vector_starts)
-
-    def rotate_orientation_z(self, x: Tensor, angle: float | Tensor) -> Tensor:
-        """Turn only the end-effector rotation of pose vectors ``x`` ``(..., dim)`` by ``angle`` about world z
-        (``R -> Rz R``): every vector field but the first (the position) rotates; the position and scalars stay."""
-        return self._rotate_fields(x, angle, self.vector_starts[1:])
-
-    @staticmethod
-    def _rotate_fields(x: Tensor, angle: float | Tensor, starts: list[int]) -> Tensor:
         angle = torch.as_tensor(angle, dtype=x.dtype, device=x.device)
         c, s = torch.cos(angle), torch.sin(angle)
         out = x.clone()
-        for i in starts:
+        for i in self.vector_starts:
             a, b = x[..., i], x[..., i + 1]
             out[..., i] = c * a - s * b
             out[..., i + 1] = s * a + c * b

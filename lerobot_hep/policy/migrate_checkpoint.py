@@ -23,6 +23,8 @@ REMOVED_FIELDS: dict[str, tuple[bool | float, str]] = {
     "keypose_phase_input": (False, "03d843b"),
     "keypose_arrival_radius": (0.0, "6085c15"),
     "keypose_reached_radius": (0.0, "ba6d800"),
+    "low_level_keypose_noise": (0.0, "6835e6d"),
+    "low_level_state_yaw_noise": (0.0, "6a849d6"),
 }
 
 

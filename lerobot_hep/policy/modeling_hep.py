@@ -525,28 +525,13 @@ class HEPModel(nn.Module):
     ) -> tuple[Tensor, Tensor, float]:
         """Training losses with the demonstrated keypose as the frame (teacher forcing, paper section 4.4).
 
-        With ``low_level_keypose_noise > 0`` the low level's frame sits on the keypose plus isotropic Gaussian noise
-        (the actions stay the demonstrated ones): it learns to reach them from a t_high that is off by about that
-        much, as the high level's argmax is at planning time. With ``low_level_state_yaw_noise > 0`` the rotation of
-        the states it is conditioned on is turned about z by a Gaussian angle per sample (positions stay): the
-        demonstrations' next rotation is nearly always the current one, and this was meant to keep the low level
-        from copying it instead of reading the target's from the cloud (measured: it does not, docs/design.md).
-        Both noises' laws are rotation invariant (turns about z commute), so the training distribution keeps the
-        T(3) x SO(2) symmetry.
-
         Args:
             cloud: ``(B, N, 6)``; states: ``(B, n_state_history, D)``; actions: ``(B, horizon, D)`` absolute targets;
             keypose: ``(B, 3)`` demonstrated keypose translation.
         Returns:
             ``(L_high, L_low, mean keypose error in metres of the argmax)``.
         """
-        c = self.config
         loss_high, errors = self.high_level_loss(cloud, keypose, states)
-        if c.low_level_keypose_noise > 0:
-            keypose = keypose + c.low_level_keypose_noise * torch.randn_like(keypose)
-        if c.low_level_state_yaw_noise > 0:
-            yaw = c.low_level_state_yaw_noise * torch.randn(states.shape[0], 1, device=states.device)
-            states = c.layout.rotate_orientation_z(states, yaw)
         return loss_high, self.low_level_loss(cloud, states, actions, keypose), float(errors.mean())
 
     def generate(

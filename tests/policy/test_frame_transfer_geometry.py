@@ -57,10 +57,6 @@ def test_rot6d_roundtrip_and_layout_rotation_matches_matrix_product():
     assert torch.allclose(rotated[:, :3], pose[:, :3] @ rz.T)
     assert torch.allclose(rot6d_to_matrix(rotated[:, 3:9]), rz @ rot)
     assert torch.equal(rotated[:, 9], pose[:, 9])
-    turned = POSE10.rotate_orientation_z(pose, angle)  # the rotation alone: R -> Rz R, position and gripper kept
-    assert torch.equal(turned[:, :3], pose[:, :3]) and torch.equal(turned[:, 9], pose[:, 9])
-    assert torch.allclose(rot6d_to_matrix(turned[:, 3:9]), rz @ rot)
-    assert torch.equal(XYZ_GRIPPER.rotate_orientation_z(pose[:, [0, 1, 2, 9]], angle), pose[:, [0, 1, 2, 9]])
 
 
 def test_rot6d_to_matrix_is_equivariant_off_the_manifold():

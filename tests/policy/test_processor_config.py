@@ -107,8 +107,6 @@ def test_config_defaults_and_checks():
         config(control_mode="sometimes")
     with pytest.raises(ValueError, match="group_order"):
         config(group_order=0)
-    with pytest.raises(ValueError, match="low_level_state_yaw_noise turns the end-effector rotation"):
-        config(low_level_state_yaw_noise=0.5, action_layout="xyz_gripper")
 
 
 def test_bfloat16_autocast_only_where_the_cpu_has_bfloat16_arithmetic(monkeypatch, caplog):
