@@ -32,7 +32,8 @@ shares of those that land on an earlier or a later keyframe of their episode ins
 of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones) and their yaw
 error (median over frames, degrees modulo the gripper's half turn; also by the label's place among the episode's
 keyframes, ``"0"``: the first; and at each episode's first frame the last executed action's, the turn a rollout
-makes from its still start), sampled from the predicted keypose and from the demonstrated one; ``--set``
+makes from its still start), sampled from the predicted keypose and from the demonstrated one (``--first-frames K``:
+on each episode's first K frames alone); ``--set``
 then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or how the keypose
 is planned (``--set keypose_ensemble=16``).
 """
@@ -187,7 +188,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
             action_err[name].append((actions[:, : c.n_action_steps, :3] - target).norm(dim=-1))
             yaw_err[name].append(yaw_difference(actions[:, : c.n_action_steps], demonstrated).abs())
     keypose_err = torch.cat(keypose_err)
-    row = {"frames": len(table.next_keyframe), "keypose_error_m": float(keypose_err.mean()),
+    row = {"frames": len(keypose_err), "keypose_error_m": float(keypose_err.mean()),
            "keypose_error_m_median": float(keypose_err.median()),
            "keypose_error_m_p90": float(keypose_err.quantile(0.9)),
            "keypose_frames_over_one_voxel": float((keypose_err > c.keypose_resolution).float().mean()),
@@ -260,11 +261,16 @@ def judge_checkpoint(args, overrides: dict) -> None:
     policy.eval()
     dataset = LeRobotDataset("local/heldout", root=args.root)
     policy.use_keyframes_from(args.root)
+    if args.first_frames:  # each episode's first frames alone: where a rollout starts from a still history
+        table = policy._keyframe_table()
+        frames = torch.arange(len(table.next_keyframe))
+        dataset = torch.utils.data.Subset(dataset, frames[frames - table.episode_start < args.first_frames].tolist())
     pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(args.checkpoint))
     # targets normalized with the checkpoint's (training) stats, as the preprocessor normalizes the observation
     normalizer = next(step for step in pre.steps if isinstance(step, NormalizerProcessorStep))
     policy._target_stats = {k: normalizer._tensor_stats[k] for k in (OBS_STATE, ACTION)}
     row = {"checkpoint": str(args.checkpoint), "root": str(args.root), "settings": overrides,
+           "first_frames": args.first_frames,
            **heldout_errors(policy, dataset, pre, args.batch_size)}
     print(json.dumps(row))
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -295,6 +301,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--no-labels", action="store_true", help="skip the label statistics")
     p.add_argument("--high-only", action="store_true", help="train the high level alone (L_high)")
     p.add_argument("--checkpoint", type=Path, default=None, help="judge this pretrained_model on --root instead")
+    p.add_argument("--first-frames", type=int, default=None, metavar="K",
+                   help="with --checkpoint: judge only the first K frames of each episode")
     p.add_argument("--out", type=Path, required=True, help="JSON-lines output (overwritten)")
     args = p.parse_args(argv)
     overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}

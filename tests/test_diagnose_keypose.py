@@ -93,6 +93,12 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
     far = row["keypose_frames_over_one_voxel"]
     assert row["keypose_far_frames_at_an_earlier_keyframe"] + row["keypose_far_frames_at_a_later_keyframe"] <= far
 
+    diagnose.main(["--root", str(dataset), "--checkpoint", str(tmp_path / "ckpt"), "--batch-size", "30",
+                   "--first-frames", "3", "--out", str(out)])
+    row = json.loads(out.read_text())
+    assert row["frames"] == 2 * 3 and row["first_frames"] == 3  # two episodes, their first three frames
+    assert set(row["action_yaw_error_deg_by_label/predicted_keypose"]) == {"0"}  # all on the way to the first keyframe
+
 
 def test_yaw_difference_is_taken_modulo_a_half_turn():
     def pose(yaw):
