@@ -32,10 +32,10 @@ shares of those that land on an earlier or a later keyframe of their episode ins
 of the executed actions (the first ``n_action_steps`` of each chunk, against the demonstrated ones) and their yaw
 error (median over frames, degrees modulo the gripper's half turn; also by the label's place among the episode's
 keyframes, ``"0"``: the first; and at each episode's first frame the last executed action's, the turn a rollout
-makes from its still start), sampled from the predicted keypose and from the demonstrated one (``--first-frames K``:
-on each episode's first K frames alone); ``--set``
-then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or how the keypose
-is planned (``--set keypose_ensemble=16``).
+makes from its still start, against that of holding the start's rotation), sampled from the predicted keypose and
+from the demonstrated one (``--first-frames K``: on each episode's first K frames alone); ``--set`` then overrides the
+sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or how the keypose is planned
+(``--set keypose_ensemble=16``).
 """
 
 from __future__ import annotations
@@ -174,6 +174,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
     c, table, planner = policy.config, policy._keyframe_table(), policy.planner
     keypose_err, action_err, indices, predicted = [], {"predicted": [], "demonstrated": []}, [], []
     yaw_err = {"predicted": [], "demonstrated": []}
+    held_yaw_err = []  # a low level that holds the current rotation: the reference for the yaw errors
     for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
         index, obs = batch["index"], pre({k: batch[k] for k in (OBS_POINT_CLOUD, OBS_STATE)})
         states = policy.dataset_state_history(index)
@@ -182,6 +183,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         truth = table.keypose(index)
         indices.append(index)
         predicted.append(planner.plan_keypose(obs[OBS_POINT_CLOUD], states)[0])
+        held_yaw_err.append(yaw_difference(states[:, -1:].expand_as(demonstrated), demonstrated).abs())
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):
             actions, _ = planner.generate(obs[OBS_POINT_CLOUD], states, keypose=keypose)
@@ -206,6 +208,8 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
             str(p): float(yaw[places == p].median()) for p in places.unique().tolist()}
         row[f"last_action_yaw_error_deg_at_episode_start/{name}_keypose"] = float(
             torch.cat(yaw_err[name])[starts, -1].median())
+    row["last_action_yaw_error_deg_at_episode_start/holding_the_current_rotation"] = float(
+        torch.cat(held_yaw_err)[starts, -1].median())
     return row
 
 

@@ -98,6 +98,7 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
     row = json.loads(out.read_text())
     assert row["frames"] == 2 * 3 and row["first_frames"] == 3  # two episodes, their first three frames
     assert set(row["action_yaw_error_deg_by_label/predicted_keypose"]) == {"0"}  # all on the way to the first keyframe
+    assert 0 <= row["last_action_yaw_error_deg_at_episode_start/holding_the_current_rotation"] <= 90
 
 
 def test_yaw_difference_is_taken_modulo_a_half_turn():
