@@ -309,6 +309,9 @@ def main(argv: list[str] | None = None) -> None:
                    help="with --checkpoint: judge only the first K frames of each episode")
     p.add_argument("--out", type=Path, required=True, help="JSON-lines output (overwritten)")
     args = p.parse_args(argv)
+    if args.first_frames is not None and (args.checkpoint is None or args.first_frames < 1):
+        p.error(f"--first-frames takes a count >= 1 and applies with --checkpoint, got {args.first_frames}"
+                + ("" if args.checkpoint else " without --checkpoint"))
     overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
     torch.manual_seed(args.seed)
     if args.checkpoint is not None:

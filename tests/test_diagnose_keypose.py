@@ -99,6 +99,9 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
     assert row["frames"] == 2 * 3 and row["first_frames"] == 3  # two episodes, their first three frames
     assert set(row["action_yaw_error_deg_by_label/predicted_keypose"]) == {"0"}  # all on the way to the first keyframe
     assert 0 <= row["last_action_yaw_error_deg_at_episode_start/holding_the_current_rotation"] <= 90
+    for bad in (["--first-frames", "0", "--checkpoint", str(tmp_path / "ckpt")], ["--first-frames", "2"]):
+        with pytest.raises(SystemExit):
+            diagnose.main(["--root", str(dataset), *bad, "--out", str(out)])
 
 
 def test_yaw_difference_is_taken_modulo_a_half_turn():
