@@ -202,12 +202,12 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         e = torch.cat(errs)
         row[f"action_error_m/{name}_keypose"] = float(e.mean())
         row[f"last_action_error_m/{name}_keypose"] = float(e[:, -1].mean())
-        yaw = torch.cat(yaw_err[name]).mean(-1)  # per frame, over its executed steps
+        yaws = torch.cat(yaw_err[name])  # (frames, executed steps)
+        yaw = yaws.mean(-1)  # per frame, over its executed steps
         row[f"action_yaw_error_deg/{name}_keypose"] = float(yaw.median())
         row[f"action_yaw_error_deg_by_label/{name}_keypose"] = {
             str(p): float(yaw[places == p].median()) for p in places.unique().tolist()}
-        row[f"last_action_yaw_error_deg_at_episode_start/{name}_keypose"] = float(
-            torch.cat(yaw_err[name])[starts, -1].median())
+        row[f"last_action_yaw_error_deg_at_episode_start/{name}_keypose"] = float(yaws[starts, -1].median())
     row["last_action_yaw_error_deg_at_episode_start/holding_the_current_rotation"] = float(
         torch.cat(held_yaw_err)[starts, -1].median())
     return row
