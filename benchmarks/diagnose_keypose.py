@@ -55,12 +55,11 @@ from tqdm import tqdm
 
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.policy.configuration_hep import HEPConfig
-from lerobot_hep.policy.geometry import pose10_yaw
+from lerobot_hep.policy.geometry import pose10_yaw, wrap_angle
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 from lerobot_hep.policy.voxelize import voxel_index
 from lerobot_hep.presets import preset_path
-from lerobot_hep.sim.transforms import wrap_angle
 
 # The gripper input tells two frames apart where it differs by more than this: a quarter of its normalized range.
 GRIPPER_INPUT_DIFFERENCE = 0.5
@@ -182,7 +181,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         target = demonstrated[..., :3]
         truth = table.keypose(index)
         indices.append(index)
-        predicted.append(planner.plan_keypose(obs[OBS_POINT_CLOUD], states)[0])
+        predicted.append(planner.plan_keypose(obs[OBS_POINT_CLOUD], states).keypose)
         held_yaw_err.append(yaw_difference(states[:, -1:].expand_as(demonstrated), demonstrated).abs())
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):
@@ -286,8 +285,9 @@ def training_loss(policy: HEPPolicy, batch: dict, high_only: bool) -> tuple[torc
     if not high_only:
         return policy.forward(batch)
     index = batch["index"]
-    keypose, states = policy._keyframe_table().keypose(index), policy.dataset_state_history(index)
-    loss, errors = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keypose, states)
+    keyframe_action, states = policy._keyframe_table().keypose_action(index), policy.dataset_state_history(index)
+    yaw = pose10_yaw(keyframe_action) if policy.config.keypose_yaw_symmetry else None
+    loss, errors, _ = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keyframe_action[:, :3], states, yaw)
     return loss, {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
 
 

@@ -10,7 +10,8 @@ gradient clipping, the warm-up + cosine schedule, the keypose head's training (`
 ``keypose_target_sigma``, ``keypose_gripper_input``;
 ``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
-measured both) and the planning-time keypose ensemble (``keypose_ensemble``, off: ``keypose_ensemble.py``). The
+measured both), the planning-time keypose ensemble (``keypose_ensemble``, off: ``keypose_ensemble.py``) and the
+keypose yaw learned by the high level (``keypose_yaw_symmetry``, off: ``keypose_yaw.py``). The
 defaults are GPU settings; ``lerobot_hep/configs/hep_cpu.json`` is the small preset for CPUs, tests and the
 quickstart, trained under bfloat16 autocast (LeRobot's ``use_amp``) where the CPU has bfloat16 arithmetic. Options
 measured and removed are listed, with the commit whose code still runs each, in ``migrate_checkpoint.py``.
@@ -126,6 +127,8 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_target_sigma: float = 1.0  # width (voxels) of the Gaussian keypose target around t_n (0: one-hot voxel)
     keypose_gripper_input: bool = False  # the current gripper state as an invariant per-point input of the high level
     keypose_ensemble: int = 1  # planning only: placements of the scene t_high is pooled over (1: off; 8 or 16)
+    keypose_yaw_symmetry: int = 0  # m > 0: the high level also learns the keypose yaw mod 360/m deg (keypose_yaw.py)
+    keypose_yaw_loss_weight: float = 1.0  # weight of that yaw's loss (1 - cos(m (phi - psi))) beside L_high
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees
@@ -227,6 +230,10 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"augment_yaw_deg must be in [0, 180] (180: the full circle), got {self.augment_yaw_deg}")
         if self.keypose_ensemble not in ENSEMBLE_SIZES:
             raise ValueError(f"keypose_ensemble must be one of {ENSEMBLE_SIZES} (1: off), got {self.keypose_ensemble}")
+        if self.keypose_yaw_symmetry < 0:
+            raise ValueError(f"keypose_yaw_symmetry must be >= 0 (0: off), got {self.keypose_yaw_symmetry}")
+        if self.keypose_yaw_symmetry and self.action_layout != "pose10":
+            raise ValueError(f"keypose_yaw_symmetry needs the pose10 layout (a rotation), got {self.action_layout!r}")
         if self.augment_shift_voxels < 0:
             raise ValueError(f"augment_shift_voxels must be >= 0, got {self.augment_shift_voxels}")
         if self.ema_power <= 0 or not 0 <= self.ema_max_decay < 1:

@@ -138,6 +138,12 @@ def pose10_yaw(poses):
     return atan2(poses[..., 4], poses[..., 3])
 
 
+def wrap_angle(angle, period: float = 2 * np.pi):
+    """Wrap ``angle`` (a float, NumPy array or torch tensor) into ``[-period/2, period/2)`` (``period=pi/2`` for a
+    cube's symmetry, ``pi`` for a two-finger grasp's)."""
+    return (angle + period / 2) % period - period / 2
+
+
 def from_pose10(vec) -> tuple[np.ndarray, np.ndarray, float]:
     """``(10,)`` pose10 -> ``(pos (3,), rot (3, 3), gripper)``, float64. The rotation is the nearest one to the
     stored rows, orthonormalized symmetrically as :func:`rot6d_to_matrix` does; unnormalized rows are fine."""

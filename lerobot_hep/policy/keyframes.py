@@ -304,7 +304,12 @@ class KeyframeTable:
 
     def keypose(self, index: Tensor) -> Tensor:
         """``(B, 3)`` the keypose label: translation of the next keyframe's action."""
-        return self.actions[self.next_keyframe[index.long().cpu()], :3]
+        return self.keypose_action(index)[:, :3]
+
+    def keypose_action(self, index: Tensor) -> Tensor:
+        """``(B, D)`` the next keyframe's action: the keypose label's translation and the end effector's rotation
+        there."""
+        return self.actions[self.next_keyframe[index.long().cpu()]]
 
     def closed_loop_actions(self, index: Tensor, horizon: int) -> Tensor:
         """``(B, horizon, D)`` actions ``t .. t + horizon - 1`` (the last action repeated after the episode end)."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import deque
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -27,8 +28,10 @@ from .augmentation import random_scene_transforms, transform_scene
 from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
 from .frame_transfer import frame_transfer, inverse_frame_transfer
+from .geometry import pose10_yaw
 from .keyframes import KeyframeTable
 from .keypose_ensemble import consensus_keypose, ensemble_placements, place_copies, return_keyposes
+from .keypose_yaw import KeyposeYawHead, keypose_pose, keypose_yaw_loss, nearest_equivalent_yaw, vector_yaw, vectors_at
 from .mixed_precision import float32_on_cpu
 from .module_hash import use_identity_hashing
 from .processor_hep import equivariant_normalization_stats
@@ -110,13 +113,18 @@ class HEPPolicy(PreTrainedPolicy):
             actions = table.closed_loop_actions(index, c.horizon)
         states = self.dataset_state_history(index).to(device)
         actions = self._normalize(actions, ACTION).to(device)
-        keypose = table.keypose(index).to(device)  # xyz is not rescaled by the normalizer (metric frames)
+        # the next keyframe's action: xyz (not rescaled by the normalizer: metric frames) and rotation
+        keyframe_action = table.keypose_action(index).to(device)
+        keypose = keyframe_action[:, :3]
         cloud = batch[OBS_POINT_CLOUD]
         if c.augment_yaw_deg > 0 or c.augment_shift_voxels > 0:
-            cloud, (states, actions), keypose = self._augment(cloud, [states, actions], keypose)
-        loss_high, loss_low, keypose_error = self.model.compute_loss(cloud, states, actions, keypose)
+            cloud, (states, actions, keyframe_action), keypose = self._augment(
+                cloud, [states, actions, keyframe_action[:, None]], keypose)
+            keyframe_action = keyframe_action[:, 0]
+        keypose_yaw = pose10_yaw(keyframe_action) if c.keypose_yaw_symmetry else None
+        loss_high, loss_low, metrics = self.model.compute_loss(cloud, states, actions, keypose, keypose_yaw)
         loss = c.high_level_loss_weight * loss_high + loss_low
-        return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), "keypose_error_m": keypose_error}
+        return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), **metrics}
 
     def dataset_state_history(self, index: Tensor) -> Tensor:
         """``(B, n_state_history, D)`` normalized states up to the training dataset's frames ``index`` (the first state
@@ -134,9 +142,9 @@ class HEPPolicy(PreTrainedPolicy):
         initial diffusion sample (for reproducibility and equivariance tests).
         """
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
-        keypose, logits = planner.plan_keypose(cloud, states)
-        actions, _ = planner.generate(cloud, states, noise=noise, keypose=keypose)
-        self._last_keypose_logits, self.last_keypose = logits, keypose
+        plan = planner.plan_keypose(cloud, states)
+        actions, _ = planner.generate(cloud, states, noise=noise, keypose=plan.keypose, keypose_yaw=plan.yaw)
+        self._last_keypose_logits, self.last_keypose = plan.logits, plan.keypose
         return actions[:, : self.config.n_action_steps]
 
     @torch.no_grad()
@@ -151,7 +159,7 @@ class HEPPolicy(PreTrainedPolicy):
     @float32_on_cpu
     def predict_keypose(self, batch: dict[str, Tensor]) -> Tensor:
         """``(B, 3)`` high-level keypose ``t_high`` in the robot-base frame (metres)."""
-        return self.planner.plan_keypose(*self._high_level_inputs(batch))[0]
+        return self.planner.plan_keypose(*self._high_level_inputs(batch)).keypose
 
     @torch.no_grad()
     @float32_on_cpu
@@ -167,8 +175,11 @@ class HEPPolicy(PreTrainedPolicy):
 
     # --- helpers -----------------------------------------------------------------------------------------------------
     def _high_level_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
-        """The cloud, and the state history where the high level reads it (``keypose_gripper_input``)."""
-        return batch[OBS_POINT_CLOUD], self._states(batch) if self.config.keypose_gripper_input else None
+        """The cloud, and the state history where the high level reads it (``keypose_gripper_input``; with
+        ``keypose_yaw_symmetry`` its current yaw picks the keypose yaw)."""
+        c = self.config
+        reads_states = c.keypose_gripper_input or c.keypose_yaw_symmetry > 0
+        return batch[OBS_POINT_CLOUD], self._states(batch) if reads_states else None
 
     def _augment(self, cloud: Tensor, poses: list[Tensor], keypose: Tensor) -> tuple[Tensor, list[Tensor], Tensor]:
         """A random yaw about the workspace axis and sub-voxel shift per sample (augmentation.py); a sample whose
@@ -214,6 +225,14 @@ class HEPPolicy(PreTrainedPolicy):
     def _normalize(self, poses: Tensor, key: str) -> Tensor:
         stats = self._target_stats[key]
         return (poses - stats["mean"]) / stats["std"]
+
+
+class KeyposePlan(NamedTuple):
+    """What the high level plans from one observation (:meth:`HEPModel.plan_keypose`)."""
+
+    keypose: Tensor  # (B, 3) t_high, metres in the robot-base frame
+    logits: Tensor  # (B, G, G, G) keypose logits of the scene as given
+    yaw: Tensor | None  # (B,) keypose yaw (radians) with keypose_yaw_symmetry, else None
 
 
 def _match_ema_to_config(policy: HEPPolicy, state_dict: dict, prefix: str, *_) -> None:
@@ -328,6 +347,8 @@ class HEPModel(nn.Module):
         # rgb, and with keypose_gripper_input the gripper opening
         self.high_encoder = stacked_voxels(ws_extent, config.grid_size, 3 + int(config.keypose_gripper_input))
         self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=tuple(map(fields, config.unet_widths)))
+        # beyond the paper: the keypose's yaw, read from the same features (keypose_yaw.py)
+        self.keypose_yaw_head = KeyposeYawHead(self.high_unet.out_type) if config.keypose_yaw_symmetry else None
         # Without Frame Transfer the low level sees the whole workspace around its centre instead of a local window.
         low_extent = torch.full((3,), config.local_window) if config.use_frame_transfer else ws_extent
         self.register_buffer("local_min", -low_extent / 2, persistent=False)
@@ -343,7 +364,7 @@ class HEPModel(nn.Module):
             group_order=n,
             layout=config.layout,
             horizon=config.horizon,
-            n_cond_poses=config.n_state_history + (0 if config.use_frame_transfer else 1),
+            n_cond_poses=config.n_state_history + int(self.has_keypose_row),
             obs_feature_fields=fields(config.obs_feature_fields),
             down_dims=tuple(config.denoiser_down_dims),
             step_embed_dim=config.diffusion_step_embed_dim,
@@ -360,6 +381,12 @@ class HEPModel(nn.Module):
     def workspace_center(self) -> Tensor:
         """``(3,)`` centre of the workspace box: the grid's rotations turn about the vertical axis through it."""
         return (self.workspace_min + self.workspace_max) / 2
+
+    @property
+    def has_keypose_row(self) -> bool:
+        """Whether the low level is conditioned on the keypose as one more pose row: without Frame Transfer (its
+        position) and with ``keypose_yaw_symmetry`` (its position and yaw)."""
+        return not self.config.use_frame_transfer or self.config.keypose_yaw_symmetry > 0
 
     @property
     def voxel_size(self) -> Tensor:
@@ -384,14 +411,20 @@ class HEPModel(nn.Module):
 
     # --- high level ----------------------------------------------------------------------------------------------
     def keypose_logits(self, cloud: Tensor, states: Tensor | None = None) -> Tensor:
-        """``(B, N, 6)`` cloud -> ``(B, G, G, G)`` invariant logits over the workspace grid, indexed (x, y, z).
+        """``(B, N, 6)`` cloud -> ``(B, G, G, G)`` invariant logits over the workspace grid, indexed (x, y, z): the
+        first output of :meth:`high_level`."""
+        return self.high_level(cloud, states)[0]
+
+    def high_level(self, cloud: Tensor, states: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
+        """``(B, N, 6)`` cloud -> ``(B, G, G, G)`` invariant logits over the workspace grid, indexed (x, y, z), and
+        with ``keypose_yaw_symmetry`` the yaw head's ``(B, G, G, G, 2)`` planar vectors (None without).
 
         ``states`` ``(B, n_state_history, D)``: the (normalized) state history, required with
         ``keypose_gripper_input``, whose current gripper opening, invariant under T(3) x SO(2), joins every point's
         colour as one more scalar (the stacked-voxel encoder's equivariance is untouched).
-        Equivariant: rotating the cloud by 90 degrees about the workspace axis rotates the logit grid. Shifting it by
-        whole voxels shifts the grid only approximately: the U-Net's zero padding and 2x2x2 pooling see where the
-        scene sits in the grid.
+        Equivariant: rotating the cloud by 90 degrees about the workspace axis rotates the logit grid (and the vector
+        grid, each vector turned by the same quarter). Shifting it by whole voxels shifts the grids only
+        approximately: the U-Net's zero padding and 2x2x2 pooling see where the scene sits in the grid.
         """
         c = self.config
         if c.keypose_gripper_input:
@@ -402,7 +435,9 @@ class HEPModel(nn.Module):
             gripper = states[:, -1, c.layout.gripper_index].to(cloud.dtype)
             cloud = torch.cat([cloud, gripper[:, None, None].expand(-1, cloud.shape[1], 1)], dim=-1)
         voxels = voxelize(cloud, self.workspace_min, self.workspace_max, c.grid_size, c.max_points_per_voxel)
-        return c.keypose_logit_scale * self.high_unet(self.high_encoder(voxels))
+        features = self.high_unet.decode(self.high_encoder(voxels))
+        logits = c.keypose_logit_scale * self.high_unet.logits(features)
+        return logits, None if self.keypose_yaw_head is None else self.keypose_yaw_head(features)
 
     def keypose(self, logits: Tensor) -> Tensor:
         """``(B, G, G, G)`` logits -> ``(B, 3)`` t_high: the argmax voxel centre, optionally refined.
@@ -427,23 +462,37 @@ class HEPModel(nn.Module):
         centres = voxel_center(clamped, self.workspace_min, self.workspace_max, g)
         return (weights * centres).sum(1)
 
-    def plan_keypose(self, cloud: Tensor, states: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        """The t_high a plan starts from: ``(B, 3)`` keypose and the ``(B, G, G, G)`` logits of the scene as given.
+    def plan_keypose(self, cloud: Tensor, states: Tensor | None = None) -> KeyposePlan:
+        """The t_high a plan starts from, the logits of the scene as given and the keypose yaw (:class:`KeyposePlan`).
 
         With ``keypose_ensemble`` > 1 the keypose is pooled over that many placements of the scene on the grid
-        (keypose_ensemble.py; the logits stay the unmoved scene's); 1 is :meth:`keypose` of the logits. Either way
-        equivariant under quarter turns about the workspace axis.
+        (keypose_ensemble.py; the logits and the yaw stay the unmoved scene's); 1 is :meth:`keypose` of the logits.
+        Either way equivariant under quarter turns about the workspace axis.
         """
-        logits = self.keypose_logits(cloud, states)
-        copies = self.config.keypose_ensemble
-        if copies == 1:
-            return self.keypose(logits), logits
-        c, center = self.config, self.workspace_center
-        yaw, shift = ensemble_placements(copies, c.group_order, self.voxel_size)
-        placed = place_copies(cloud, center, yaw.to(cloud.dtype), shift.to(cloud.dtype))
-        placed_states = None if states is None else states.repeat_interleave(copies, 0)
-        keyposes = return_keyposes(self.keypose(self.keypose_logits(placed, placed_states)), center, yaw, shift)
-        return consensus_keypose(keyposes, c.keypose_resolution), logits
+        logits, vectors = self.high_level(cloud, states)
+        c = self.config
+        if c.keypose_ensemble == 1:
+            keypose = self.keypose(logits)
+        else:
+            center = self.workspace_center
+            yaw, shift = ensemble_placements(c.keypose_ensemble, c.group_order, self.voxel_size)
+            placed = place_copies(cloud, center, yaw.to(cloud.dtype), shift.to(cloud.dtype))
+            placed_states = None if states is None else states.repeat_interleave(c.keypose_ensemble, 0)
+            keyposes = return_keyposes(self.keypose(self.keypose_logits(placed, placed_states)), center, yaw, shift)
+            keypose = consensus_keypose(keyposes, c.keypose_resolution)
+        return KeyposePlan(keypose, logits, self.keypose_yaw(vectors, keypose, states))
+
+    def keypose_yaw(self, vectors: Tensor | None, keypose: Tensor, states: Tensor | None) -> Tensor | None:
+        """``(B,)`` the yaw the high level's ``vectors`` give at ``keypose``'s voxel, the equivalent one (modulo
+        ``2 pi / keypose_yaw_symmetry``) nearest the current yaw of ``states`` (keypose_yaw.py); None without."""
+        if vectors is None:
+            return None
+        if states is None:
+            raise ValueError("keypose_yaw_symmetry: the keypose yaw is the candidate nearest the current one, so the "
+                             "high level needs the state history")
+        index = voxel_index(keypose, self.workspace_min, self.workspace_max, self.config.grid_size)
+        phi = vector_yaw(vectors_at(vectors, index))
+        return nearest_equivalent_yaw(phi, pose10_yaw(states[:, -1]).to(phi), self.config.keypose_yaw_symmetry)
 
     # --- low level -----------------------------------------------------------------------------------------------
     def frame_origin(self, keypose: Tensor) -> Tensor:
@@ -464,35 +513,57 @@ class HEPModel(nn.Module):
         x[..., :3] = x[..., :3] * self.config.translation_scale
         return inverse_frame_transfer(x, origin)
 
-    def low_level_condition(self, cloud: Tensor, states: Tensor, keypose: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Denoiser conditioning for the frame at ``keypose`` ``(B, 3)``.
+    def low_level_condition(
+        self, cloud: Tensor, states: Tensor, keypose: Tensor, keypose_yaw: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Denoiser conditioning for the frame at ``keypose`` ``(B, 3)`` (and ``keypose_yaw`` ``(B,)``, required
+        with ``keypose_yaw_symmetry``).
 
         Returns ``obs_features`` ``(B, F * N)`` (regular fields of the local voxel grid), ``cond_poses``
-        ``(B, n_state_history [+1], D)`` in the low frame, and the frame origin ``(B, 3)``.
+        ``(B, n_state_history [+1], D)`` in the low frame (:attr:`has_keypose_row`), and the frame origin ``(B, 3)``.
         """
         c = self.config
+        if (keypose_yaw is None) != (c.keypose_yaw_symmetry == 0):
+            raise ValueError(f"keypose_yaw_symmetry={c.keypose_yaw_symmetry}: the low level needs a keypose yaw "
+                             "exactly when it is on")
         origin = self.frame_origin(keypose)
         local = frame_transfer(cloud, origin)
         voxels = voxelize(local, self.local_min, self.local_max, c.local_grid_size, c.max_points_per_voxel)
         obs_features = self.low_grid_encoder(self.low_encoder(voxels))
         cond_poses = self.to_low_frame(states, origin)
-        if not c.use_frame_transfer:  # the keypose as one more (rotation-free) pose row
+        if keypose_yaw is not None:  # the keypose as one more pose row: the current state moved there and turned
+            row = keypose_pose(states[:, -1], keypose, keypose_yaw.to(states), c.layout)
+            cond_poses = torch.cat([cond_poses, self.to_low_frame(row.unsqueeze(1), origin)], dim=1)
+        elif not c.use_frame_transfer:  # the keypose as one more (rotation-free) pose row
             row = torch.zeros_like(cond_poses[:, :1])
             row[..., :3] = ((keypose - origin) / c.translation_scale).unsqueeze(1)
             cond_poses = torch.cat([cond_poses, row], dim=1)
         return obs_features, cond_poses, origin
 
-    def high_level_loss(self, cloud: Tensor, keypose: Tensor, states: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        """Cross-entropy of the keypose heatmap against the demonstrated keypose, and the ``(B,)`` argmax errors (m).
+    def high_level_loss(
+        self, cloud: Tensor, keypose: Tensor, states: Tensor | None = None, keypose_yaw: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """``L_high`` against the demonstrated keypose, the ``(B,)`` argmax errors (m) and, with
+        ``keypose_yaw_symmetry``, the ``(B,)`` yaw errors (radians, modulo the symmetry) at its voxel (else None).
 
-        The target is the one-hot keypose voxel, or with ``keypose_target_sigma > 0`` a Gaussian over voxel centres
-        around the continuous keypose (sigma in voxels): rotating or translating the scene moves it with the grid.
+        ``L_high`` is the heatmap's cross-entropy: the target is the one-hot keypose voxel, or with
+        ``keypose_target_sigma > 0`` a Gaussian over voxel centres around the continuous keypose (sigma in voxels):
+        rotating or translating the scene moves it with the grid. With ``keypose_yaw_symmetry`` it adds
+        ``keypose_yaw_loss_weight`` times the yaw loss at the demonstrated keypose's voxel against the demonstrated
+        ``keypose_yaw`` ``(B,)`` (keypose_yaw.py).
         """
-        logits = self.keypose_logits(cloud, states)
+        c = self.config
+        logits, vectors = self.high_level(cloud, states)
         loss = F.cross_entropy(logits.flatten(1).float(), self.keypose_target(keypose))  # float32 under autocast too
         with torch.no_grad():
             errors = (self.keypose(logits) - keypose).norm(dim=-1)
-        return loss, errors
+        if vectors is None:
+            return loss, errors, None
+        if keypose_yaw is None:
+            raise ValueError("keypose_yaw_symmetry: the high level's loss needs the demonstrated keypose yaw")
+        index = voxel_index(keypose, self.workspace_min, self.workspace_max, c.grid_size)
+        yaw_loss, yaw_errors = keypose_yaw_loss(vectors_at(vectors, index), keypose_yaw, c.keypose_yaw_symmetry)
+        return loss + c.keypose_yaw_loss_weight * yaw_loss, errors, yaw_errors
 
     def keypose_target(self, keypose: Tensor) -> Tensor:
         """``(B, 3)`` keypose -> class indices ``(B,)`` (one-hot target) or probabilities ``(B, G ** 3)``."""
@@ -509,10 +580,12 @@ class HEPModel(nn.Module):
         d2 = (((centres.unsqueeze(0) - keypose.unsqueeze(1)) / self.voxel_size) ** 2).sum(-1)
         return (-d2 / (2 * c.keypose_target_sigma**2)).softmax(-1)
 
-    def low_level_loss(self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor) -> Tensor:
-        """Diffusion loss of the action chunk in the frame of the demonstrated keypose (teacher forcing)."""
+    def low_level_loss(
+        self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor, keypose_yaw: Tensor | None = None
+    ) -> Tensor:
+        """Diffusion loss of the action chunk in the frame of the demonstrated keypose (and yaw; teacher forcing)."""
         c = self.config
-        obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
+        obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose, keypose_yaw)
         clean = self.to_low_frame(actions, origin)
         noise = torch.randn_like(clean)
         steps = torch.randint(0, c.num_train_timesteps, (clean.shape[0],), device=clean.device)
@@ -521,31 +594,41 @@ class HEPModel(nn.Module):
         return F.mse_loss(pred.float(), noise if c.prediction_type == "epsilon" else clean)
 
     def compute_loss(
-        self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor
-    ) -> tuple[Tensor, Tensor, float]:
+        self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor, keypose_yaw: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, dict[str, float]]:
         """Training losses with the demonstrated keypose as the frame (teacher forcing, paper section 4.4).
 
         Args:
             cloud: ``(B, N, 6)``; states: ``(B, n_state_history, D)``; actions: ``(B, horizon, D)`` absolute targets;
-            keypose: ``(B, 3)`` demonstrated keypose translation.
+            keypose: ``(B, 3)`` demonstrated keypose translation; keypose_yaw: ``(B,)`` its yaw (radians), required
+            with ``keypose_yaw_symmetry``.
         Returns:
-            ``(L_high, L_low, mean keypose error in metres of the argmax)``.
+            ``(L_high, L_low, metrics)``: ``keypose_error_m``, the argmax's mean error in metres, and with
+            ``keypose_yaw_symmetry`` ``keypose_yaw_error_deg``, the yaw head's mean error at the demonstrated voxel.
         """
-        loss_high, errors = self.high_level_loss(cloud, keypose, states)
-        return loss_high, self.low_level_loss(cloud, states, actions, keypose), float(errors.mean())
+        loss_high, errors, yaw_errors = self.high_level_loss(cloud, keypose, states, keypose_yaw)
+        metrics = {"keypose_error_m": float(errors.mean())}
+        if yaw_errors is not None:
+            metrics["keypose_yaw_error_deg"] = float(torch.rad2deg(yaw_errors).mean())
+        return loss_high, self.low_level_loss(cloud, states, actions, keypose, keypose_yaw), metrics
 
     def generate(
-        self, cloud: Tensor, states: Tensor, noise: Tensor | None = None, keypose: Tensor | None = None
+        self, cloud: Tensor, states: Tensor, noise: Tensor | None = None, keypose: Tensor | None = None,
+        keypose_yaw: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Sample a chunk: ``(B, horizon, D)`` absolute actions and the ``(B, 3)`` keypose they were planned from.
 
         ``keypose`` ``(B, 3)`` replaces the high level's prediction (e.g. a demonstrated keypose, to judge the low
-        level alone).
+        level alone); with ``keypose_yaw_symmetry``, ``keypose_yaw`` ``(B,)`` replaces the high level's yaw (without
+        it, the high level's yaw at that keypose plans).
         """
         c = self.config
         if keypose is None:
-            keypose, _ = self.plan_keypose(cloud, states)
-        obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose)
+            keypose, _, planned_yaw = self.plan_keypose(cloud, states)
+            keypose_yaw = planned_yaw if keypose_yaw is None else keypose_yaw
+        elif c.keypose_yaw_symmetry and keypose_yaw is None:
+            keypose_yaw = self.keypose_yaw(self.high_level(cloud, states)[1], keypose, states)
+        obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose, keypose_yaw)
         shape = (cloud.shape[0], c.horizon, c.layout.dim)
         sample = noise.to(cloud) if noise is not None else torch.randn(shape, device=cloud.device, dtype=cloud.dtype)
         self.noise_scheduler.set_timesteps(c.num_inference_steps or c.num_train_timesteps)

@@ -162,8 +162,22 @@ class EquivariantUNet3D(nn.Module):
             with torch.no_grad():
                 self.head.weights.zero_()
 
+    @property
+    def out_type(self) -> enn.FieldType:
+        """Field type of :meth:`decode`'s features (``widths[0]`` regular fields), e.g. for a second head."""
+        return self.pool.in_type
+
     def forward(self, x: enn.GeometricTensor) -> Tensor:
         """``GeometricTensor`` ``(B, C, G, G, G)`` (escnn order) -> logits ``(B, G, G, G)``, ``[b, ix, iy, iz]``."""
+        return self.logits(self.decode(x))
+
+    def logits(self, features: enn.GeometricTensor) -> Tensor:
+        """:meth:`decode`'s features -> logits ``(B, G, G, G)``, ``[b, ix, iy, iz]``."""
+        return escnn_grid_to_xyz(self.head(self.pool(features)).tensor[:, 0]).contiguous()
+
+    def decode(self, x: enn.GeometricTensor) -> enn.GeometricTensor:
+        """Encoder and decoder without the head: ``(B, C, G, G, G)`` -> full-resolution :attr:`out_type` features
+        (escnn order)."""
         _check_grid(x, self.in_type, len(self.widths))
         skips = []
         for block in self.down:
@@ -173,8 +187,7 @@ class EquivariantUNet3D(nn.Module):
             # the concatenation's type is built once, in block.in_type: enn.tensor_directsum builds and compares a
             # new FieldType per call (7 % of the high level's time at batch 1)
             x = block(enn.GeometricTensor(torch.cat([sampler(x).tensor, skip.tensor], dim=1), block.in_type))
-        logits = self.head(self.pool(x)).tensor[:, 0]
-        return escnn_grid_to_xyz(logits).contiguous()
+        return x
 
 
 class EquivariantGridEncoder(nn.Module):

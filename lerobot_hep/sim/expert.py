@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_hep.policy.geometry import to_pose10
-from lerobot_hep.sim.transforms import tool_down, wrap_angle
+from lerobot_hep.policy.geometry import to_pose10, wrap_angle
+from lerobot_hep.sim.transforms import tool_down
 
 
 @dataclass

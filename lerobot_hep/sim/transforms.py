@@ -23,12 +23,6 @@ def tool_down(yaw: float) -> np.ndarray:
     return rot_z(yaw) @ TOOL_DOWN
 
 
-def wrap_angle(angle, period: float = 2 * np.pi):
-    """Wrap ``angle`` (a float, array or tensor) into ``[-period/2, period/2)`` (use ``period=pi/2`` for a cube, ``pi``
-    for a 2-finger grasp)."""
-    return (angle + period / 2) % period - period / 2
-
-
 def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Rotation vector ``(3,)`` (world frame) taking ``current`` to ``target``: ``log(target @ current.T)``."""
     r = target @ current.T

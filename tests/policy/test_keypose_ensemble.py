@@ -90,12 +90,12 @@ def test_the_ensemble_cuts_the_grids_quantization_error(copies, monkeypatch):
         centroid = cloud[..., :3].mean(1)
         return -1e5 * (centres[None] - centroid[:, None, None, None]).square().sum(-1)  # soft-argmax ~ argmax
 
-    monkeypatch.setattr(model, "keypose_logits", centroid_logits)
+    monkeypatch.setattr(model, "high_level", lambda cloud, states=None: (centroid_logits(cloud), None))
     gen = torch.Generator().manual_seed(0)
     targets = CENTER + (torch.rand(64, 3, generator=gen) - 0.5) * torch.tensor([0.2, 0.2, 0.1])
     cloud = torch.cat([targets[:, None] + 0.01 * torch.randn(64, 32, 3, generator=gen), torch.rand(64, 32, 3)], -1)
     truth = cloud[..., :3].mean(1)
-    pooled, logits = model.plan_keypose(cloud)
+    pooled, logits, _ = model.plan_keypose(cloud)
     assert torch.equal(logits, centroid_logits(cloud))  # the heatmap kept is the unmoved scene's
     plain = model.keypose(logits)
     plain_error, pooled_error = (plain - truth).norm(dim=-1).mean(), (pooled - truth).norm(dim=-1).mean()

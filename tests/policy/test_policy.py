@@ -283,10 +283,11 @@ def test_the_config_records_the_pause_threshold_training_chose(dataset):
     assert len(set(fixed._keyframe_table().distinct_counts)) == 2 and fixed.config.keyframe_still_tolerance == 0.021
 
 
-def test_save_load_reproduces_actions(tmp_path, dataset):
+@pytest.mark.parametrize("overrides", [{}, {"keypose_yaw_symmetry": 2}], ids=["paper", "keypose_yaw"])
+def test_save_load_reproduces_actions(tmp_path, dataset, overrides):
     from lerobot.policies.factory import make_pre_post_processors
 
-    config = make_config()
+    config = make_config(**overrides)
     ds, _ = loader(dataset, config)
     torch.manual_seed(0)
     policy = HEPPolicy(config).eval()

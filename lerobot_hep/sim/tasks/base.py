@@ -10,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_hep.envs.headless_mujoco import mujoco
+from lerobot_hep.policy.geometry import wrap_angle
 from lerobot_hep.sim import constants as C
 from lerobot_hep.sim.expert import WaypointExpert
-from lerobot_hep.sim.transforms import wrap_angle, yaw_of
+from lerobot_hep.sim.transforms import yaw_of
 
 BLOCK_HALF = 0.0225  # 45 mm cubes: graspable by the 85 mm stroke, visible in a 1024-point cloud
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from lerobot_hep.policy.geometry import wrap_angle
 from lerobot_hep.sim.expert import Keyframe
 from lerobot_hep.sim.tasks.base import Task, set_fixed_body
-from lerobot_hep.sim.transforms import wrap_angle
 
 HANDLE_X = 0.125  # handle bar axis, cabinet frame (front of the cabinet = +x)
 HANDLE_Z = 0.065

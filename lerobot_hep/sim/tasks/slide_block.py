@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from lerobot_hep.policy.geometry import wrap_angle
 from lerobot_hep.sim import constants as C
 from lerobot_hep.sim.expert import Keyframe
 from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, set_fixed_body, set_free_body
-from lerobot_hep.sim.transforms import wrap_angle
 
 PAD_HALF_X = 0.011  # finger pads are 22 mm wide along the TCP x axis: the pushing faces
 
