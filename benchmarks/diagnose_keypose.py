@@ -33,7 +33,9 @@ of the executed actions (the first ``n_action_steps`` of each chunk, against the
 error (median over frames, degrees modulo the gripper's half turn; also by the label's place among the episode's
 keyframes, ``"0"``: the first; and at each episode's first frame the last executed action's, the turn a rollout
 makes from its still start, against that of holding the start's rotation), sampled from the predicted keypose and
-from the demonstrated one (``--first-frames K``: on each episode's first K frames alone); ``--set`` then overrides the
+from the demonstrated one (``--first-frames K``: on each episode's first K frames alone); with
+``keypose_yaw_symmetry`` also the planned keypose yaw's error against the next keyframe's (median, degrees modulo a
+half turn; ``keypose_yaw_error_deg``, and ``..._at_episode_start``); ``--set`` then overrides the
 sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or how the keypose is planned
 (``--set keypose_ensemble=16``).
 """
@@ -174,6 +176,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
     keypose_err, action_err, indices, predicted = [], {"predicted": [], "demonstrated": []}, [], []
     yaw_err = {"predicted": [], "demonstrated": []}
     held_yaw_err = []  # a low level that holds the current rotation: the reference for the yaw errors
+    keypose_yaw_err = []  # with keypose_yaw_symmetry: the planned keypose yaw against the next keyframe's
     for batch in torch.utils.data.DataLoader(dataset, batch_size=batch_size):
         index, obs = batch["index"], pre({k: batch[k] for k in (OBS_POINT_CLOUD, OBS_STATE)})
         states = policy.dataset_state_history(index)
@@ -181,7 +184,11 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         target = demonstrated[..., :3]
         truth = table.keypose(index)
         indices.append(index)
-        predicted.append(planner.plan_keypose(obs[OBS_POINT_CLOUD], states).keypose)
+        plan = planner.plan_keypose(obs[OBS_POINT_CLOUD], states)
+        predicted.append(plan.keypose)
+        if plan.yaw is not None:
+            yaw_error = plan.yaw - pose10_yaw(table.keypose_action(index))
+            keypose_yaw_err.append(torch.rad2deg(wrap_angle(yaw_error, math.pi)).abs())
         held_yaw_err.append(yaw_difference(states[:, -1:].expand_as(demonstrated), demonstrated).abs())
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):
@@ -209,6 +216,10 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         row[f"last_action_yaw_error_deg_at_episode_start/{name}_keypose"] = float(yaws[starts, -1].median())
     row["last_action_yaw_error_deg_at_episode_start/holding_the_current_rotation"] = float(
         torch.cat(held_yaw_err)[starts, -1].median())
+    if keypose_yaw_err:
+        errors = torch.cat(keypose_yaw_err)
+        row["keypose_yaw_error_deg"] = float(errors.median())
+        row["keypose_yaw_error_deg_at_episode_start"] = float(errors[starts].median())
     return row
 
 

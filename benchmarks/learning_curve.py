@@ -23,7 +23,8 @@ Training saves a checkpoint every ``--eval-every`` steps; each is evaluated with
 from ``run_grid.EVAL_SEED0 + 1000 * seed`` (disjoint from the demos'). Every evaluated checkpoint appends one row
 ``{task, method, demos, seed, rev, step, train_steps, train_wall_s, eval_wall_s, success, ci_low, ci_high, episodes,
 loss, keypose_error_m, loss_high, loss_low, machine}`` to ``<out>/curves.jsonl`` (``train_steps``: the schedule's
-length; HEP alone logs ``keypose_error_m``, ``loss_high`` and ``loss_low``; ``machine``: the CPU of the process
+length; HEP alone logs ``keypose_error_m``, ``loss_high`` and ``loss_low``, and with ``keypose_yaw_symmetry``
+``keypose_yaw_error_deg``; ``machine``: the CPU of the process
 that wrote the row, ``run_grid.machine``). ``train_wall_s`` is the training compute up to that step (the sum of
 lerobot-train's per-step update and data-loading times, so a resumed run adds no start-up time); the losses and the
 keypose error are lerobot-train's window averages at that step. Resumable: an interrupted training run continues
@@ -200,6 +201,7 @@ def main(argv: list[str] | None = None) -> None:
             row = {**ident, "train_wall_s": log.get("train_wall_s"),
                    "eval_wall_s": round(eval_wall, 1), "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
                    **{k: log.get(k) for k in ("loss", "keypose_error_m", "loss_high", "loss_low")},
+                   **{k: log[k] for k in ("keypose_yaw_error_deg",) if k in log},
                    "machine": machine(), **({"eval_rev": eval_rev} if suffix and eval_rev else {})}
             with curves.open("a") as f:  # appended only once the row is complete
                 f.write(json.dumps(row) + "\n")

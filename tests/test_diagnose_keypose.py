@@ -92,6 +92,7 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
         assert 0 <= row[f"last_action_yaw_error_deg_at_episode_start/{name}_keypose"] <= 90
     far = row["keypose_frames_over_one_voxel"]
     assert row["keypose_far_frames_at_an_earlier_keyframe"] + row["keypose_far_frames_at_a_later_keyframe"] <= far
+    assert "keypose_yaw_error_deg" not in row  # the paper's translation-only high level
 
     diagnose.main(["--root", str(dataset), "--checkpoint", str(tmp_path / "ckpt"), "--batch-size", "30",
                    "--first-frames", "3", "--out", str(out)])
@@ -102,6 +103,23 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
     for bad in (["--first-frames", "0", "--checkpoint", str(tmp_path / "ckpt")], ["--first-frames", "2"]):
         with pytest.raises(SystemExit):
             diagnose.main(["--root", str(dataset), *bad, "--out", str(out)])
+
+
+def test_checkpoint_mode_judges_the_keypose_yaw_where_the_high_level_learns_it(dataset, tmp_path):
+    from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
+
+    policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {
+        "num_points": 128, "num_inference_steps": 2, "keypose_yaw_symmetry": 4})
+    policy.update()
+    pre, post = make_hep_pre_post_processors(policy.config, ds.meta.stats)
+    for part in (policy, pre, post):
+        part.save_pretrained(tmp_path / "ckpt")
+    out = tmp_path / "heldout.jsonl"
+    diagnose.main(["--root", str(dataset), "--checkpoint", str(tmp_path / "ckpt"), "--batch-size", "30",
+                   "--first-frames", "3", "--out", str(out)])
+    row = json.loads(out.read_text())
+    # the synthetic demos grasp at the block's yaw; an untrained head's candidate is within a half turn of it
+    assert 0 < row["keypose_yaw_error_deg"] <= 90 and 0 < row["keypose_yaw_error_deg_at_episode_start"] <= 90
 
 
 def test_yaw_difference_is_taken_modulo_a_half_turn():

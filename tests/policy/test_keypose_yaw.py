@@ -103,6 +103,20 @@ def test_the_low_level_reads_the_yaw(yaw_model):
         yaw_model.plan_keypose(cloud)
 
 
+def test_without_frame_transfer_the_yaw_row_also_carries_the_keypose_position():
+    torch.manual_seed(0)
+    model = HEPModel(make_config(keypose_yaw_symmetry=2, use_frame_transfer=False)).eval()
+    assert model.denoiser.n_cond_poses == model.config.n_state_history + 1  # one row for both
+    cloud, states = block_scenes()
+    keypose, yaw = CENTER + torch.tensor([[0.05, -0.03, 0.02], [0.0, 0.04, 0.01]]), torch.tensor([0.3, -1.2])
+    with torch.no_grad():
+        _, cond_poses, origin = model.low_level_condition(cloud, states, keypose, yaw)
+    row = cond_poses[:, -1]
+    assert torch.allclose(origin, CENTER.expand(2, 3))
+    assert torch.allclose(row[:, :3], (keypose - CENTER) / model.config.translation_scale, atol=1e-6)
+    assert torch.allclose(pose10_yaw(row), yaw, atol=1e-6)
+
+
 def bar_scenes(batch, gen):
     """Clouds of one 16 x 1 cm bar lying at a random yaw near the workspace centre: ``(cloud (B, N, 6), centre (B, 3),
     yaw (B,))``; a bar's yaw is defined modulo a half turn."""
