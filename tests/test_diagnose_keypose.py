@@ -59,20 +59,27 @@ def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
     assert steps[0]["grad_norm/head"] > 0 and steps[0]["grad_norm/low_level"] > 0
 
 
-def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch):
+def save_untrained_checkpoint(dataset, path, **overrides):
+    """The CPU preset (128 points, 2 sampling steps, ``overrides``) untrained, saved as lerobot-train saves a
+    checkpoint (policy, pre- and postprocessor) at ``path``; returns the policy."""
     from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 
+    policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
+                                                                          "num_inference_steps": 2, **overrides})
+    policy.update()  # a checkpoint of lerobot-train's: the EMA, updated every step, plans
+    pre, post = make_hep_pre_post_processors(policy.config, ds.meta.stats)
+    for part in (policy, pre, post):
+        part.save_pretrained(path)
+    return policy
+
+
+def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch):
     judged = []  # the scheduler each judged policy plans with: a --set sampler must reach the planning weights
     heldout_errors = diagnose.heldout_errors
     monkeypatch.setattr(diagnose, "heldout_errors", lambda policy, *a: judged.append(
         type(policy.planner.noise_scheduler).__name__) or heldout_errors(policy, *a))
 
-    policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {"num_points": 128,
-                                                                          "num_inference_steps": 2})
-    policy.update()  # a checkpoint of lerobot-train's: the EMA, updated every step, plans
-    pre, post = make_hep_pre_post_processors(policy.config, ds.meta.stats)
-    for part in (policy, pre, post):
-        part.save_pretrained(tmp_path / "ckpt")
+    policy = save_untrained_checkpoint(dataset, tmp_path / "ckpt")
     out = tmp_path / "heldout.jsonl"
     diagnose.main(["--root", str(dataset), "--checkpoint", str(tmp_path / "ckpt"), "--batch-size", "30",
                    "--set", 'noise_scheduler_type="DDIM"', "--out", str(out)])
@@ -106,14 +113,7 @@ def test_checkpoint_mode_reports_held_out_errors(dataset, tmp_path, monkeypatch)
 
 
 def test_checkpoint_mode_judges_the_keypose_yaw_where_the_high_level_learns_it(dataset, tmp_path):
-    from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
-
-    policy, ds, _ = diagnose.build_policy(dataset, preset_path("hep_cpu"), {
-        "num_points": 128, "num_inference_steps": 2, "keypose_yaw_symmetry": 4})
-    policy.update()
-    pre, post = make_hep_pre_post_processors(policy.config, ds.meta.stats)
-    for part in (policy, pre, post):
-        part.save_pretrained(tmp_path / "ckpt")
+    save_untrained_checkpoint(dataset, tmp_path / "ckpt", keypose_yaw_symmetry=4)
     out = tmp_path / "heldout.jsonl"
     diagnose.main(["--root", str(dataset), "--checkpoint", str(tmp_path / "ckpt"), "--batch-size", "30",
                    "--first-frames", "3", "--out", str(out)])
