@@ -1,4 +1,5 @@
-"""lerobot-record with the sim ur5e + sim SpaceMouse, fault runs, and the point-cloud conversion."""
+"""lerobot-record (through lerobot_hep.real.record) with the sim ur5e + sim SpaceMouse, short episodes, fault runs,
+and the point-cloud conversion."""
 
 import os
 import subprocess
@@ -8,9 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-# lerobot-record with the plugin imported first (works before and after lerobot_hep/__init__.py imports .real)
-LAUNCH = [sys.executable, "-c", "import sys, lerobot_hep.real; from lerobot.scripts.lerobot_record import main; "
-          "sys.argv[0] = 'lerobot-record'; main()"]
+LAUNCH = [sys.executable, "-m", "lerobot_hep.real.record"]  # lerobot-record, depth encoded as docs/hardware.md records
 # what the recorder gets of the environment; its thread count follows the suite's (scripts/test.sh)
 SUBPROCESS_ENV = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl",
                   "PATH": "/usr/bin:/bin"}
@@ -61,6 +60,32 @@ def test_record_writes_state_action_rgb_depth(recorded):
     item = ds[0]
     d = item["observation.images.front_depth"]
     assert d.shape == (1, 48, 64) and 0.3 < float(d.median()) < 3.0  # metres after decoding
+
+
+def test_record_args_keep_the_users_depth_encoder_fields():
+    from lerobot_hep.real.record import DEPTH_ENCODER_FLAGS, record_args
+
+    assert record_args(["--robot.type=ur5e"]) == ["--robot.type=ur5e", *(f"{k}={v}" for k, v in
+                                                                        DEPTH_ENCODER_FLAGS.items())]
+    mine = ["--robot.type=ur5e", "--dataset.depth_encoder.g=4"]
+    assert record_args(mine) == [*mine, "--dataset.depth_encoder.extra_options="
+                                        + DEPTH_ENCODER_FLAGS["--dataset.depth_encoder.extra_options"]]
+
+
+@pytest.mark.slow
+def test_short_episodes_are_saved_and_every_depth_frame_decodes(tmp_path):
+    """Episodes of 0.3 s at 10 fps (one to three frames), where LeRobot's default depth encoder stops the recording
+    or leaves depth frames that do not decode (lerobot_hep.real.record)."""
+    root = tmp_path / "ds"
+    proc = record(root, episodes=4, episode_time_s=0.3)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ds = load(root)
+    lengths = list(ds.meta.episodes["length"])
+    assert ds.meta.total_episodes == 4 and len(ds) == sum(lengths) and max(lengths) <= 4, lengths
+    for i in range(len(ds)):  # a frame that does not decode raises here (FrameTimestampError)
+        for camera in ("front", "left", "right"):
+            depth = ds[i][f"observation.images.{camera}_depth"]
+            assert depth.shape == (1, 48, 64) and torch.isfinite(depth).all() and 0.3 < float(depth.median()) < 3.0
 
 
 def test_convert_to_point_clouds_matches_the_sim(recorded, tmp_path):

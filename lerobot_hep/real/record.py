@@ -1,0 +1,46 @@
+"""Record demonstrations on the ur5e: ``lerobot-record`` with depth videos whose every episode decodes.
+
+    python -m lerobot_hep.real.record --robot.type=ur5e --robot.robot_ip=... --robot.cameras=... \
+        --teleop.type=spacemouse --dataset.repo_id=lab/ur5e_pick --dataset.root=data/ur5e_pick \
+        --dataset.fps=10 --dataset.num_episodes=50 --dataset.episode_time_s=40 --dataset.single_task="..."
+
+Same arguments as ``lerobot-record``. Why a wrapper: LeRobot 0.6.1 encodes depth streams with lossless HEVC in
+groups of two frames (``g=2``) with B-frames, and appends each episode's video to one file per camera. A short
+episode (one to three frames: one ended early, or a loaded machine) then breaks the recording: a 2-frame episode
+can fail in the muxer at ``save_episode`` (the recording stops), and after a 1-frame one the depth frames of the
+episodes appended behind it no longer decode (``FrameTimestampError`` when the dataset is read). Turning B-frames
+off is not enough (some appended episodes still lose a frame). Every depth frame its own keyframe is: nothing
+refers across an episode boundary, so appending cannot break it. This wrapper sets that, still lossless,
+unless the command line sets the same field itself (:data:`DEPTH_ENCODER_FLAGS`). The price is size: in the
+simulated cell (48 x 64 depth) the depth videos took about 5 times the bytes of LeRobot's default; a real sensor's
+noisier depth leaves inter-frame prediction less to gain. RGB streams (AV1) are LeRobot's default.
+Everything else, including the saved episodes' safety on a fault or Ctrl-C, is ``lerobot-record``'s.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+# field -> value: each depth frame a keyframe, no B-frames, still lossless (module doc)
+DEPTH_ENCODER_FLAGS = {
+    "--dataset.depth_encoder.g": "1",
+    "--dataset.depth_encoder.extra_options": '{"x265-params": "lossless=1:bframes=0"}',
+}
+
+
+def record_args(argv: Sequence[str]) -> list[str]:
+    """``argv`` with :data:`DEPTH_ENCODER_FLAGS` appended, each only where ``argv`` does not set that field."""
+    given = {arg.split("=", 1)[0] for arg in argv if arg.startswith("--")}
+    return [*argv, *(f"{flag}={value}" for flag, value in DEPTH_ENCODER_FLAGS.items() if flag not in given)]
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    from lerobot.scripts.lerobot_record import main as lerobot_record  # this package registered ur5e / spacemouse
+
+    sys.argv = ["lerobot-record", *record_args(sys.argv[1:] if argv is None else argv)]
+    lerobot_record()
+
+
+if __name__ == "__main__":
+    main()
