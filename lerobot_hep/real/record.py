@@ -6,15 +6,15 @@
 
 Same arguments as ``lerobot-record``. Why a wrapper: LeRobot 0.6.1 encodes depth streams with lossless HEVC in
 groups of two frames (``g=2``) with B-frames, and appends each episode's video to one file per camera. A short
-episode (one to three frames: one ended early, or a loaded machine) then breaks the recording: a 2-frame episode
-can fail in the muxer at ``save_episode`` (the recording stops), and after a 1-frame one the depth frames of the
+episode (one to three frames: one ended early, or a loaded machine) then breaks the recording: a 2-frame episode can
+fail in the muxer at ``save_episode`` (the recording stops), and after a 1-frame one the depth frames of the
 episodes appended behind it no longer decode (``FrameTimestampError`` when the dataset is read). Turning B-frames
-off is not enough (some appended episodes still lose a frame). Every depth frame its own keyframe is: nothing
-refers across an episode boundary, so appending cannot break it. This wrapper sets that, still lossless,
-unless the command line sets the same field itself (:data:`DEPTH_ENCODER_FLAGS`). The price is size: in the
-simulated cell (48 x 64 depth) the depth videos took about 5 times the bytes of LeRobot's default; a real sensor's
-noisier depth leaves inter-frame prediction less to gain. RGB streams (AV1) are LeRobot's default.
-Everything else, including the saved episodes' safety on a fault or Ctrl-C, is ``lerobot-record``'s.
+off is not enough (some appended episodes still lose a frame). Every depth frame its own keyframe is: nothing refers
+across an episode boundary, so appending cannot break it. This wrapper sets that, still lossless, unless the command
+line sets the same field itself (:data:`DEPTH_ENCODER_FLAGS`). The price is size: in the simulated cell (48 x 64
+depth) the depth videos took about 7 times the bytes of LeRobot's default (not measured on a real sensor). RGB
+streams (AV1) are LeRobot's default. Everything else, including the saved episodes' safety on a fault or Ctrl-C, is
+``lerobot-record``'s.
 """
 
 from __future__ import annotations
