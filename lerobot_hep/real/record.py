@@ -11,7 +11,7 @@ fail in the muxer at ``save_episode`` (the recording stops), and after a 1-frame
 episodes appended behind it no longer decode (``FrameTimestampError`` when the dataset is read). Turning B-frames
 off is not enough (some appended episodes still lose a frame). Every depth frame its own keyframe is: nothing refers
 across an episode boundary, so appending cannot break it. This wrapper sets that, still lossless, unless the command
-line sets the same field itself (:data:`DEPTH_ENCODER_FLAGS`). The price is size: in the simulated cell (48 x 64
+line sets those fields itself (:func:`record_args`). The price is size: in the simulated cell (48 x 64
 depth) the depth videos took about 7 times the bytes of LeRobot's default (not measured on a real sensor). RGB
 streams (AV1) are LeRobot's default. Everything else, including the saved episodes' safety on a fault or Ctrl-C, is
 ``lerobot-record``'s.
@@ -30,9 +30,18 @@ DEPTH_ENCODER_FLAGS = {
 
 
 def record_args(argv: Sequence[str]) -> list[str]:
-    """``argv`` with :data:`DEPTH_ENCODER_FLAGS` appended, each only where ``argv`` does not set that field."""
+    """``argv`` with :data:`DEPTH_ENCODER_FLAGS` appended, each only where ``argv`` sets neither that field nor a
+    config holding it (``--dataset.depth_encoder=...``, ``--dataset=...``); with ``--config_path`` nothing is added
+    (the file may set them)."""
     given = {arg.split("=", 1)[0] for arg in argv if arg.startswith("--")}
-    return [*argv, *(f"{flag}={value}" for flag, value in DEPTH_ENCODER_FLAGS.items() if flag not in given)]
+    if "--config_path" in given:
+        return list(argv)
+
+    def is_set(flag: str) -> bool:
+        parts = flag.split(".")
+        return any(".".join(parts[:n]) in given for n in range(1, len(parts) + 1))
+
+    return [*argv, *(f"{flag}={value}" for flag, value in DEPTH_ENCODER_FLAGS.items() if not is_set(flag))]
 
 
 def main(argv: Sequence[str] | None = None) -> None:

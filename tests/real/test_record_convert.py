@@ -70,6 +70,8 @@ def test_record_args_keep_the_users_depth_encoder_fields():
     mine = ["--robot.type=ur5e", "--dataset.depth_encoder.g=4"]
     assert record_args(mine) == [*mine, "--dataset.depth_encoder.extra_options="
                                         + DEPTH_ENCODER_FLAGS["--dataset.depth_encoder.extra_options"]]
+    for whole in ('--dataset.depth_encoder={"g": 4}', "--config_path=record.yaml"):  # the user's, as a whole
+        assert record_args(["--robot.type=ur5e", whole]) == ["--robot.type=ur5e", whole]
 
 
 @pytest.mark.slow
