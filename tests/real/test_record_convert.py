@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-LAUNCH = [sys.executable, "-m", "lerobot_hep.real.record"]  # lerobot-record, depth encoded as docs/hardware.md records
+LAUNCH = [sys.executable, "-m", "lerobot_hep.real.record"]  # lerobot-record as docs/hardware.md runs it
 # what the recorder gets of the environment; its thread count follows the suite's (scripts/test.sh)
 SUBPROCESS_ENV = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl",
                   "PATH": "/usr/bin:/bin"}
