@@ -5,32 +5,36 @@
         --dataset.fps=10 --dataset.num_episodes=50 --dataset.episode_time_s=40 --dataset.single_task="..."
 
 Same arguments as ``lerobot-record``. Why a wrapper: LeRobot 0.6.1 encodes depth streams with lossless HEVC in
-groups of two frames (``g=2``) with B-frames, and appends each episode's video to one file per camera. A short
-episode (one to three frames: one ended early, or a loaded machine) then breaks the recording: a 2-frame episode can
-fail in the muxer at ``save_episode`` (the recording stops), and after a 1-frame one the depth frames of the
-episodes appended behind it no longer decode (``FrameTimestampError`` when the dataset is read). Turning B-frames
-off is not enough (some appended episodes still lose a frame). Every depth frame its own keyframe is: nothing refers
-across an episode boundary, so appending cannot break it. This wrapper sets that, still lossless, unless the command
-line sets those fields itself (:func:`record_args`). The price is size: in the simulated cell (48 x 64
-depth) the depth videos took about 7 times the bytes of LeRobot's default (not measured on a real sensor). RGB
-streams (AV1) are LeRobot's default. Everything else, including the saved episodes' safety on a fault or Ctrl-C, is
-``lerobot-record``'s.
+groups of two frames (``g=2``) with B-frames, and appends each episode's video to one file per camera. Short
+episodes (one to three frames: one ended early, or a loop that falls behind) can break that: a 1-frame episode can
+fail to encode, appending can fail in the muxer (the recording stops at ``save_episode``) or leave depth frames that
+no longer decode (``FrameTimestampError`` when the dataset is read), depending on the episodes' lengths and content.
+B-frames off alone still loses frames where short episodes are appended. Every depth frame its own keyframe does
+not: nothing refers across an episode boundary. This wrapper sets that, still lossless (:data:`DEPTH_ENCODER`),
+unless the command line sets those fields itself (:func:`record_args`); ``tests/real/test_record_convert.py``
+encodes, appends and decodes such episodes with LeRobot's own functions. The price is size: in the simulated cell
+(48 x 64 depth) the depth videos took about 7 times the bytes of LeRobot's default (not measured on a real sensor).
+RGB streams (AV1) are LeRobot's default. Everything else, including the saved episodes' safety on a fault or Ctrl-C,
+is ``lerobot-record``'s.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Sequence
 
-# field -> value: each depth frame a keyframe, no B-frames, still lossless (module doc)
-DEPTH_ENCODER_FLAGS = {
-    "--dataset.depth_encoder.g": "1",
-    "--dataset.depth_encoder.extra_options": '{"x265-params": "lossless=1:bframes=0"}',
-}
+# LeRobot DepthEncoderConfig fields: each depth frame a keyframe, no B-frames, still lossless (module doc)
+DEPTH_ENCODER = {"g": 1, "extra_options": {"x265-params": "lossless=1:bframes=0"}}
+
+
+def depth_encoder_flags() -> dict[str, str]:
+    """:data:`DEPTH_ENCODER` as ``lerobot-record`` flags: ``{"--dataset.depth_encoder.g": "1", ...}``."""
+    return {f"--dataset.depth_encoder.{name}": json.dumps(value) for name, value in DEPTH_ENCODER.items()}
 
 
 def record_args(argv: Sequence[str]) -> list[str]:
-    """``argv`` with :data:`DEPTH_ENCODER_FLAGS` appended, each only where ``argv`` sets neither that field nor a
+    """``argv`` with :func:`depth_encoder_flags` appended, each only where ``argv`` sets neither that field nor a
     config holding it (``--dataset.depth_encoder=...``, ``--dataset=...``); with ``--config_path`` nothing is added
     (the file may set them)."""
     given = {arg.split("=", 1)[0] for arg in argv if arg.startswith("--")}
@@ -41,7 +45,7 @@ def record_args(argv: Sequence[str]) -> list[str]:
         parts = flag.split(".")
         return any(".".join(parts[:n]) in given for n in range(1, len(parts) + 1))
 
-    return [*argv, *(f"{flag}={value}" for flag, value in DEPTH_ENCODER_FLAGS.items() if not is_set(flag))]
+    return [*argv, *(f"{flag}={value}" for flag, value in depth_encoder_flags().items() if not is_set(flag))]
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -63,15 +63,50 @@ def test_record_writes_state_action_rgb_depth(recorded):
 
 
 def test_record_args_keep_the_users_depth_encoder_fields():
-    from lerobot_hep.real.record import DEPTH_ENCODER_FLAGS, record_args
+    from lerobot_hep.real.record import depth_encoder_flags, record_args
 
-    assert record_args(["--robot.type=ur5e"]) == ["--robot.type=ur5e", *(f"{k}={v}" for k, v in
-                                                                        DEPTH_ENCODER_FLAGS.items())]
+    ours = depth_encoder_flags()
+    assert ours == {"--dataset.depth_encoder.g": "1",
+                    "--dataset.depth_encoder.extra_options": '{"x265-params": "lossless=1:bframes=0"}'}
+    assert record_args(["--robot.type=ur5e"]) == ["--robot.type=ur5e", *(f"{k}={v}" for k, v in ours.items())]
     mine = ["--robot.type=ur5e", "--dataset.depth_encoder.g=4"]
     assert record_args(mine) == [*mine, "--dataset.depth_encoder.extra_options="
-                                        + DEPTH_ENCODER_FLAGS["--dataset.depth_encoder.extra_options"]]
+                                        + ours["--dataset.depth_encoder.extra_options"]]
     for whole in ('--dataset.depth_encoder={"g": 4}', "--config_path=record.yaml"):  # the user's, as a whole
         assert record_args(["--robot.type=ur5e", whole]) == ["--robot.type=ur5e", whole]
+
+
+@pytest.mark.parametrize("lengths", [[1, 2, 3], [3, 1, 3], [3, 3, 3]])
+def test_short_depth_episodes_encode_append_and_decode(tmp_path, lengths):
+    """LeRobot's own encode -> append -> decode path with the recorder's depth settings: episodes of 1-3 frames,
+    every frame decodes to its own depth codes. (With LeRobot's default a 1-frame episode does not encode, 1 + 2 + 3
+    fails; with B-frames off alone 3 + 1 + 3 and 3 + 3 + 3 lose frames.)"""
+    from lerobot.configs.video import DepthEncoderConfig
+    from lerobot.datasets.depth_utils import quantize_depth
+    from lerobot.datasets.video_utils import concatenate_video_files, decode_video_frames, encode_video_frames
+    from PIL import Image
+
+    from lerobot_hep.real.record import DEPTH_ENCODER
+
+    encoder, fps, rng = DepthEncoderConfig(**DEPTH_ENCODER), 10, np.random.default_rng(0)
+    ramp = 1.0 + 0.5 * np.linspace(0, 1, 64)[None] + 0.2 * np.linspace(0, 1, 48)[:, None]  # metres
+    frames, videos = [], []
+    for episode, length in enumerate(lengths):
+        images = tmp_path / f"episode_{episode}"
+        images.mkdir()
+        for i in range(length):  # a moving scene with sensor noise, in mm as LeRobot stores depth images
+            depth_mm = np.round(1000 * (ramp + 0.1 * len(frames) + 0.01 * rng.standard_normal(ramp.shape)))
+            depth_mm = depth_mm.astype(np.uint16)
+            Image.fromarray(depth_mm).save(images / f"frame-{i:06d}.tiff", compression="raw")
+            frames.append(quantize_depth(depth_mm, encoder.depth_min, encoder.depth_max, encoder.shift,
+                                         encoder.use_log, encoder.pix_fmt, video_backend=None))
+        videos.append(tmp_path / f"episode_{episode}.mp4")
+        encode_video_frames(images, videos[-1], fps, encoder, overwrite=True)
+    concatenate_video_files(videos, tmp_path / "camera.mp4")
+    for t, codes in enumerate(frames):  # a frame that does not decode raises here
+        decoded = decode_video_frames(tmp_path / "camera.mp4", [t / fps], 1e-4, backend="pyav", is_depth=True)
+        # lossless: the 12-bit depth codes of that very frame (each frame 10 cm further than the one before)
+        np.testing.assert_array_equal(decoded.squeeze().numpy(), codes)
 
 
 @pytest.mark.slow
