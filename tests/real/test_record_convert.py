@@ -47,6 +47,10 @@ def test_record_writes_state_action_rgb_depth(recorded):
     names = ds.meta.features["action"]["names"]
     assert names == ds.meta.features["observation.state"]["names"] and names[0] == "x.pos"
     assert ds.meta.features["observation.images.front_depth"]["info"]["depth_unit"] == "mm"
+    from lerobot_hep.real.record import DEPTH_ENCODER  # the wrapper's depth settings reached the recording
+
+    depth_info = ds.meta.features["observation.images.front_depth"]["info"]
+    assert {name: depth_info[f"video.{name}"] for name in DEPTH_ENCODER} == DEPTH_ENCODER
     state = np.stack([ds[i]["observation.state"].numpy() for i in range(len(ds))])
     action = np.stack([ds[i]["action"].numpy() for i in range(len(ds))])
     assert np.isfinite(state).all() and np.isfinite(action).all()
