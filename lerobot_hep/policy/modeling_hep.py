@@ -91,6 +91,7 @@ class HEPPolicy(PreTrainedPolicy):
         }
         self._last_keypose_logits: Tensor | None = None
         self.last_keypose: Tensor | None = None  # (B, 3) t_high of the last planned chunk
+        self.last_keypose_yaw: Tensor | None = None  # (B,) its keypose yaw (radians); None without keypose_yaw_symmetry
 
     def use_keyframes_from(self, root: str | Path) -> None:
         """Train on the dataset at ``root`` (a LeRobot dataset root); lerobot-train sets this via ``dataset_meta``."""
@@ -144,7 +145,7 @@ class HEPPolicy(PreTrainedPolicy):
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
         plan = planner.plan_keypose(cloud, states)
         actions, _ = planner.generate(cloud, states, noise=noise, keypose=plan.keypose, keypose_yaw=plan.yaw)
-        self._last_keypose_logits, self.last_keypose = plan.logits, plan.keypose
+        self._last_keypose_logits, self.last_keypose, self.last_keypose_yaw = plan.logits, plan.keypose, plan.yaw
         return actions[:, : self.config.n_action_steps]
 
     @torch.no_grad()

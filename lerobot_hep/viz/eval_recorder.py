@@ -16,7 +16,8 @@ public ``reset``, ``select_action`` and ``predict_action_chunk`` methods (the cl
 :meth:`PolicyRecorder.detach` restores the instance). It logs, on the ``frame`` timeline (plus ``episode`` and
 ``step``), what the policy was given (cloud after the preprocessor's crop, end-effector pose, images) and, at every
 replanning step, the heatmap the high level computed for that very plan (``policy.last_keypose_heatmap``, not
-recomputed), the keypose (``policy.last_keypose``), and the predicted chunk after the postprocessor. At each
+recomputed), the keypose (``policy.last_keypose``) and its planned yaw where the high level learns one
+(``policy.last_keypose_yaw``), and the predicted chunk after the postprocessor. At each
 episode end the keyframes of the executed trajectory are logged.
 """
 
@@ -157,8 +158,10 @@ class PolicyRecorder:
         chunk = self._originals["predict_action_chunk"](batch, *args, **kwargs)
         heat = self.policy.last_keypose_heatmap
         if heat is not None:
+            yaw = self.policy.last_keypose_yaw  # (B,): one per env, so _row's batch rule does not apply
             vox = rl.log_heatmap(self.rec, self._row(heat), self.workspace_min, self.workspace_max,
-                                 keypose=self._row(self.policy.last_keypose), **self.heatmap_kwargs)
+                                 keypose=self._row(self.policy.last_keypose),
+                                 keypose_yaw=None if yaw is None else float(yaw[self.env_index]), **self.heatmap_kwargs)
             self.heatmaps.append(vox)
         steps = torch.stack([self._post(chunk[:, i]) for i in range(chunk.shape[1])], dim=1)
         rl.log_action_chunk(self.rec, self._row(steps))

@@ -17,6 +17,8 @@ Entity layout (robot-base frame, metres, z up; everything time-varying is on the
 ``world/keyframes``            labelled ``Points3D`` at the discovered keyposes (translation of the action)
 ``world/policy/heatmap``       ``Boxes3D`` at voxels whose keypose probability passes the threshold
 ``world/policy/keypose``       ``Points3D`` at the argmax voxel centre and the (refined) predicted keypose
+``world/policy/keypose_yaw``   ``Arrows3D`` from the keypose along the planned end-effector x axis (its yaw, when
+                               the high level learns one: ``keypose_yaw_symmetry``)
 ``world/policy/action_chunk``  ``LineStrips3D`` + ``Points3D`` of the predicted action positions
 ``cameras/<name>``             ``Image`` per camera
 ``plots/<name>``               ``Scalars`` (gripper state / command, max keypose probability)
@@ -126,6 +128,12 @@ class HeatmapVoxels:
     argmax_index: np.ndarray
     argmax_centre: np.ndarray
     max_prob: float
+
+
+def yaw_arrow(yaw: float, length: float) -> np.ndarray:
+    """``(3,)`` a horizontal vector ``length`` long at ``yaw`` (radians about z, from the x axis): the direction of
+    an end effector's x axis turned to that yaw (pose10's yaw convention)."""
+    return np.array([np.cos(yaw), np.sin(yaw), 0.0], dtype=np.float32) * length
 
 
 def voxel_centres(index, workspace_min, workspace_max, grid_size: int) -> np.ndarray:
@@ -313,12 +321,16 @@ def log_keyframes(rec: rr.RecordingStream, indices: Sequence[int], positions, en
 
 def log_heatmap(rec: rr.RecordingStream, heatmap, workspace_min, workspace_max, entity: str = "world/policy/heatmap",
                 threshold: float | None = None, relative_threshold: float = 0.02, max_voxels: int = 4096,
-                keypose=None, keypose_entity: str = "world/policy/keypose") -> HeatmapVoxels:
+                keypose=None, keypose_entity: str = "world/policy/keypose", keypose_yaw=None,
+                yaw_arrow_length: float = 0.06) -> HeatmapVoxels:
     """Log a ``(G, G, G)`` keypose heatmap (see :func:`heatmap_voxels`) and its argmax.
 
-    ``keypose`` ``(3,)``: the policy's (refined) keypose, drawn next to the argmax voxel centre when given.
-    The maximum probability also goes to ``plots/keypose_max_prob``.
+    ``keypose`` ``(3,)``: the policy's (refined) keypose, drawn next to the argmax voxel centre when given;
+    ``keypose_yaw`` (radians, needs ``keypose``): the planned yaw there, an arrow ``yaw_arrow_length`` long along the
+    end effector's x axis (``<keypose_entity>_yaw``). The maximum probability also goes to ``plots/keypose_max_prob``.
     """
+    if keypose_yaw is not None and keypose is None:
+        raise ValueError("log_heatmap: a keypose_yaw is drawn at the keypose, so it needs keypose too")
     rr = _rr()
     vox = heatmap_voxels(heatmap, workspace_min, workspace_max, threshold, relative_threshold, max_voxels)
     rec.log(entity, rr.Boxes3D(centers=vox.centres, half_sizes=np.repeat(vox.half_size[None], len(vox.centres), 0),
@@ -329,6 +341,10 @@ def log_heatmap(rec: rr.RecordingStream, heatmap, workspace_min, workspace_max, 
         labels.append("keypose")
         colours.append((0, 255, 255))
     rec.log(keypose_entity, rr.Points3D(np.stack(points), colors=colours, radii=0.01, labels=labels, show_labels=True))
+    if keypose_yaw is not None:
+        arrow = yaw_arrow(float(keypose_yaw), yaw_arrow_length)
+        rec.log(f"{keypose_entity}_yaw", rr.Arrows3D(origins=points[-1][None], vectors=arrow[None],
+                                                     colors=[(0, 255, 255)], radii=0.004))
     rec.log("plots/keypose_max_prob", rr.Scalars(vox.max_prob))
     return vox
 

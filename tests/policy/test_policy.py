@@ -327,9 +327,10 @@ def test_select_action_queue_and_reset():
     assert len(policy._queues["action"]) == 0 and len(policy._queues["observation.state"]) == 0
 
 
-@pytest.mark.parametrize("gripper_input", [False, True])
-def test_last_plan_keeps_the_heatmap_and_keypose_it_used(gripper_input):
-    policy = HEPPolicy(make_config(keypose_gripper_input=gripper_input)).eval()
+@pytest.mark.parametrize("overrides", [{}, {"keypose_gripper_input": True}, {"keypose_yaw_symmetry": 2}],
+                         ids=["paper", "gripper_input", "keypose_yaw"])
+def test_last_plan_keeps_the_heatmap_keypose_and_yaw_it_used(overrides):
+    policy = HEPPolicy(make_config(**overrides)).eval()
     cloud, states = block_scenes()
     batch = {"observation.point_cloud": cloud, "observation.state": states}
     noise = torch.randn(2, policy.config.horizon, 10)
@@ -342,8 +343,13 @@ def test_last_plan_keeps_the_heatmap_and_keypose_it_used(gripper_input):
     torch.testing.assert_close(policy.last_keypose, keypose)
     torch.manual_seed(0)
     torch.testing.assert_close(policy.last_keypose_heatmap, policy.keypose_heatmap(batch))
+    if overrides.get("keypose_yaw_symmetry"):
+        torch.manual_seed(0)
+        torch.testing.assert_close(policy.last_keypose_yaw, policy.model.plan_keypose(cloud, states).yaw)
+    else:
+        assert policy.last_keypose_yaw is None
     policy.reset()
-    assert policy.last_keypose_heatmap is None and policy.last_keypose is None
+    assert policy.last_keypose_heatmap is None and policy.last_keypose is None and policy.last_keypose_yaw is None
 
 
 @pytest.mark.parametrize(

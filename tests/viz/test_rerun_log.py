@@ -82,6 +82,17 @@ def test_pose_frame_recovers_rotation():
     assert np.array_equal(r, np.eye(3)) and grip == 1.0
 
 
+def test_the_yaw_arrow_is_the_end_effector_x_axis_of_a_pose_at_that_yaw():
+    from lerobot_hep.policy.geometry import pose10_yaw
+
+    for yaw in (0.7, 2.5, -1.9):  # a gripper pointing down, turned to yaw: its x axis is horizontal
+        turn = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+        rot = turn @ np.diag([1, -1, -1])
+        pose = np.concatenate([[0.5, 0.1, 0.2], rot[:2, :].T.reshape(6), [0.8]])
+        _, r, _ = rl.pose_frame(pose)
+        np.testing.assert_allclose(rl.yaw_arrow(pose10_yaw(pose), 0.1), 0.1 * r[:, 0], atol=1e-6)
+
+
 def test_cloud_and_image_conversion():
     cloud = np.array([[0.1, 0.2, 0.3, 0.0, 0.5, 1.0], [np.nan, 0, 0, 1, 1, 1], [0.4, 0.5, 0.6, 1.2, -0.1, 0.25]])
     xyz, rgb = rl.cloud_arrays(torch.as_tensor(cloud))
@@ -117,7 +128,10 @@ def test_tiny_episode_recording_reads_back(tmp_path):
         rl.log_observation(rec, cloud=clouds[t], state=states[t], action=actions[t],
                            images={"front": np.full((6, 8, 3), 40 * t, np.uint8)}, path=states[: t + 1, :3])
     rl.set_frame(rec, 0)
-    vox = rl.log_heatmap(rec, heat, WMIN, WMAX, threshold=1e-3, keypose=[0.5, 0.0, 0.1])
+    vox = rl.log_heatmap(rec, heat, WMIN, WMAX, threshold=1e-3, keypose=[0.5, 0.0, 0.1], keypose_yaw=2.0,
+                         yaw_arrow_length=0.05)
+    with pytest.raises(ValueError, match="needs keypose"):
+        rl.log_heatmap(rec, heat, WMIN, WMAX, keypose_yaw=2.0)
     chunk = rl.log_action_chunk(rec, actions[:6])
     idx, kp = rl.episode_keyframes(states, actions)
     rl.log_keyframes(rec, idx, kp)
@@ -134,6 +148,10 @@ def test_tiny_episode_recording_reads_back(tmp_path):
     (centres,) = rrd_column(path, "/world/policy/heatmap", "Boxes3D:centers")
     np.testing.assert_allclose(np.array(centres), vox.centres, atol=1e-7)
     assert len(centres) == int((heat > 1e-3).sum())
+    (origins,) = rrd_column(path, "/world/policy/keypose_yaw", "Arrows3D:origins")
+    (vectors,) = rrd_column(path, "/world/policy/keypose_yaw", "Arrows3D:vectors")
+    np.testing.assert_allclose(np.array(origins), [[0.5, 0.0, 0.1]], atol=1e-7)
+    np.testing.assert_allclose(np.array(vectors), [[0.05 * np.cos(2.0), 0.05 * np.sin(2.0), 0.0]], atol=1e-7)
     (strip,) = rrd_column(path, "/world/policy/action_chunk", "LineStrips3D:strips")
     np.testing.assert_allclose(np.array(strip[0]), chunk, atol=1e-7)
     clouds_back = rrd_column(path, "/world/point_cloud", "Points3D:positions")

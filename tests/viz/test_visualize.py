@@ -96,6 +96,33 @@ def test_policy_recorder_logs_the_plans_it_used(checkpoint, tmp_path):
     np.testing.assert_allclose(np.array(chunks[0][0]), executed, atol=1e-6)
     rows = rrd_entity_rows(path)
     assert rows["/world/point_cloud"] == 6 and rows["/world/keyframes"] == 1 and rows["/world/policy/keypose"] == 2
+    assert "/world/policy/keypose_yaw" not in rows  # the paper's high level plans no yaw
+
+
+def test_policy_recorder_draws_the_planned_keypose_yaw(tmp_path):
+    from lerobot_hep.policy.modeling_hep import HEPPolicy
+    from lerobot_hep.viz.eval_recorder import PolicyRecorder
+    from tests.policy.test_policy import block_scenes, make_config
+
+    policy = HEPPolicy(make_config(keypose_yaw_symmetry=2)).eval()
+    cloud, states = block_scenes(seeds=(0,))
+    obs = {"observation.point_cloud": cloud, "observation.state": states[:, -1]}
+    path = tmp_path / "yaw.rrd"
+    rec = rl.open_recording("test", save=path)
+    yaws, keyposes = [], []
+    with PolicyRecorder(rec, policy, None, threshold=0.0):
+        for step in range(policy.config.n_action_steps + 1):
+            policy.select_action(dict(obs))
+            if step % policy.config.n_action_steps == 0:  # a plan was made at this step
+                yaws.append(float(policy.last_keypose_yaw[0]))
+                keyposes.append(policy.last_keypose[0].numpy())
+    rl.close_recording(rec)
+    origins = rrd_column(path, "/world/policy/keypose_yaw", "Arrows3D:origins")
+    vectors = rrd_column(path, "/world/policy/keypose_yaw", "Arrows3D:vectors")
+    assert len(vectors) == len(yaws) == 2
+    for origin, vector, yaw, keypose in zip(origins, vectors, yaws, keyposes, strict=True):
+        np.testing.assert_allclose(np.array(origin[0]), keypose, atol=1e-6)
+        np.testing.assert_allclose(np.array(vector[0]), rl.yaw_arrow(yaw, 0.06), atol=1e-6)
 
 
 def test_expert_rollout_in_sim(tmp_path):
