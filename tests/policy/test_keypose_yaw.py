@@ -87,6 +87,22 @@ def test_the_plan_turns_with_the_scene(yaw_model, quarter_turns):
     assert relative_error(actions_r, rot(actions)) < 1e-4
 
 
+@pytest.mark.parametrize("quarter_turns", [1, 3])
+def test_with_the_keypose_ensemble_the_yaw_is_read_at_the_consensus_keypose(yaw_model, quarter_turns, monkeypatch):
+    """16 placements pool the keypose (keypose_ensemble.py); the yaw is the unmoved scene's at that consensus
+    keypose, and both still turn with the scene."""
+    monkeypatch.setattr(yaw_model.config, "keypose_ensemble", 16)
+    model, angle = yaw_model, quarter_turns * math.pi / 2
+    cloud, states = block_scenes()
+    rot = lambda x: rotate_about_center(x, quarter_turns)  # noqa: E731
+    with torch.no_grad():
+        plan, plan_r = model.plan_keypose(cloud, states), model.plan_keypose(rot(cloud), rot(states))
+        _, vectors = model.high_level(cloud, states)
+    assert torch.equal(plan.yaw, model.keypose_yaw(vectors, plan.keypose, states))
+    assert relative_error(plan_r.keypose, rot(torch.cat([plan.keypose, torch.zeros(2, 7)], -1))[:, :3]) < 1e-5
+    assert torch.allclose(wrap_angle(plan_r.yaw - plan.yaw - angle, 2 * math.pi), torch.zeros(2), atol=1e-4)
+
+
 def test_the_low_level_reads_the_yaw(yaw_model):
     """The keypose row carries the yaw: another yaw, another chunk; and a yaw is required exactly when it is on."""
     cloud, states = block_scenes()
