@@ -14,7 +14,9 @@ not: nothing refers across an episode boundary. This wrapper sets that, still lo
 unless the command line sets those fields itself (:func:`record_args`); ``tests/real/test_record_convert.py``
 encodes, appends and decodes such episodes with LeRobot's own functions. The price is size: in the simulated cell
 (48 x 64 depth) the depth videos took about 7 times the bytes of LeRobot's default (not measured on a real sensor).
-RGB streams (AV1) are LeRobot's default. Everything else, including the saved episodes' safety on a fault or Ctrl-C,
+Resume with this wrapper too (``--resume=true``): its episodes append to depth videos LeRobot's default encoded,
+but plain ``lerobot-record`` cannot append to the wrapper's (the muxer refuses the timestamps). RGB streams (AV1)
+are LeRobot's default. Everything else, including the saved episodes' safety on a fault or Ctrl-C,
 is ``lerobot-record``'s.
 """
 

@@ -80,11 +80,15 @@ def test_record_args_keep_the_users_depth_encoder_fields():
         assert record_args(["--robot.type=ur5e", whole]) == ["--robot.type=ur5e", whole]
 
 
-@pytest.mark.parametrize("lengths", [[1, 2, 3], [3, 1, 3], [3, 3, 3]])
-def test_short_depth_episodes_encode_append_and_decode(tmp_path, lengths):
+@pytest.mark.parametrize("lengths, lerobot_default_first", [
+    ([1, 2, 3], 0), ([3, 1, 3], 0), ([3, 3, 3], 0),
+    ([20, 20, 1, 3], 2),  # --resume=true on a dataset whose first two episodes plain lerobot-record encoded
+], ids=["1+2+3", "3+1+3", "3+3+3", "resumed_after_default"])
+def test_short_depth_episodes_encode_append_and_decode(tmp_path, lengths, lerobot_default_first):
     """LeRobot's own encode -> append -> decode path with the recorder's depth settings: episodes of 1-3 frames,
-    every frame decodes to its own depth codes. (With LeRobot's default a 1-frame episode does not encode, 1 + 2 + 3
-    fails; with B-frames off alone 3 + 1 + 3 and 3 + 3 + 3 lose frames.)"""
+    every frame decodes to its own depth codes, also appended to episodes LeRobot's default encoded. (With LeRobot's
+    default a 1-frame episode does not encode, 1 + 2 + 3 fails; with B-frames off alone 3 + 1 + 3 and 3 + 3 + 3 lose
+    frames.)"""
     from lerobot.configs.video import DepthEncoderConfig
     from lerobot.datasets.depth_utils import quantize_depth
     from lerobot.datasets.video_utils import concatenate_video_files, decode_video_frames, encode_video_frames
@@ -92,10 +96,11 @@ def test_short_depth_episodes_encode_append_and_decode(tmp_path, lengths):
 
     from lerobot_hep.real.record import DEPTH_ENCODER
 
-    encoder, fps, rng = DepthEncoderConfig(**DEPTH_ENCODER), 10, np.random.default_rng(0)
+    fps, rng = 10, np.random.default_rng(0)
     ramp = 1.0 + 0.5 * np.linspace(0, 1, 64)[None] + 0.2 * np.linspace(0, 1, 48)[:, None]  # metres
     frames, videos = [], []
     for episode, length in enumerate(lengths):
+        encoder = DepthEncoderConfig() if episode < lerobot_default_first else DepthEncoderConfig(**DEPTH_ENCODER)
         images = tmp_path / f"episode_{episode}"
         images.mkdir()
         for i in range(length):  # a moving scene with sensor noise, in mm as LeRobot stores depth images
