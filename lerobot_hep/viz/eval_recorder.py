@@ -17,8 +17,8 @@ public ``reset``, ``select_action`` and ``predict_action_chunk`` methods (the cl
 ``step``), what the policy was given (cloud after the preprocessor's crop, end-effector pose, images) and, at every
 replanning step, the heatmap the high level computed for that very plan (``policy.last_keypose_heatmap``, not
 recomputed), the keypose (``policy.last_keypose``) and its planned yaw where the high level learns one
-(``policy.last_keypose_yaw``), and the predicted chunk after the postprocessor. At each
-episode end the keyframes of the executed trajectory are logged.
+(``policy.last_keypose_yaw``), and the predicted chunk after the postprocessor. At each episode end the keyframes
+of the executed trajectory are logged.
 """
 
 from __future__ import annotations
