@@ -89,9 +89,7 @@ class HEPPolicy(PreTrainedPolicy):
             OBS_STATE: deque(maxlen=self.config.n_state_history),
             ACTION: deque(maxlen=self.config.n_action_steps),
         }
-        self._last_keypose_logits: Tensor | None = None
-        self.last_keypose: Tensor | None = None  # (B, 3) t_high of the last planned chunk
-        self.last_keypose_yaw: Tensor | None = None  # (B,) its keypose yaw (radians); None without keypose_yaw_symmetry
+        self._last_plan: KeyposePlan | None = None  # what the last chunk was planned from (the last_* properties)
 
     def use_keyframes_from(self, root: str | Path) -> None:
         """Train on the dataset at ``root`` (a LeRobot dataset root); lerobot-train sets this via ``dataset_meta``."""
@@ -145,7 +143,7 @@ class HEPPolicy(PreTrainedPolicy):
         cloud, states, planner = batch[OBS_POINT_CLOUD], self._states(batch), self.planner
         plan = planner.plan_keypose(cloud, states)
         actions, _ = planner.generate(cloud, states, noise=noise, keypose=plan.keypose, keypose_yaw=plan.yaw)
-        self._last_keypose_logits, self.last_keypose, self.last_keypose_yaw = plan.logits, plan.keypose, plan.yaw
+        self._last_plan = plan
         return actions[:, : self.config.n_action_steps]
 
     @torch.no_grad()
@@ -169,10 +167,20 @@ class HEPPolicy(PreTrainedPolicy):
         return _heatmap(self.planner.keypose_logits(*self._high_level_inputs(batch)))
 
     @property
+    def last_keypose(self) -> Tensor | None:
+        """``(B, 3)`` t_high of the last chunk :meth:`predict_action_chunk` planned; None before the first plan after
+        :meth:`reset`."""
+        return None if self._last_plan is None else self._last_plan.keypose
+
+    @property
+    def last_keypose_yaw(self) -> Tensor | None:
+        """``(B,)`` the keypose yaw (radians) of that plan; None without ``keypose_yaw_symmetry`` or before a plan."""
+        return None if self._last_plan is None else self._last_plan.yaw
+
+    @property
     def last_keypose_heatmap(self) -> Tensor | None:
-        """The heatmap of the last chunk :meth:`predict_action_chunk` planned (its ``t_high`` is ``last_keypose``);
-        None before the first plan after :meth:`reset`."""
-        return None if self._last_keypose_logits is None else _heatmap(self._last_keypose_logits)
+        """The heatmap of that plan (its ``t_high`` is :attr:`last_keypose`); None before a plan."""
+        return None if self._last_plan is None else _heatmap(self._last_plan.logits)
 
     # --- helpers -----------------------------------------------------------------------------------------------------
     def _high_level_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor | None]:
