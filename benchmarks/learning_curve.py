@@ -50,6 +50,7 @@ from run_grid import (
     EVAL_SEED0,
     METHODS,
     REPO,
+    applies,
     checkout,
     code_rev,
     demos_dataset,
@@ -99,7 +100,7 @@ def train(tree: Path, args, data: Path, run_dir: Path, env: dict) -> None:
         (run_dir / "train.log").unlink(missing_ok=True)
         # that revision's preset (configs/ links to lerobot_hep/configs/)
         preset = tree / "configs" / f"{suite_of(args.task).preset}.json"
-        cmd = train_command([*method_args(args.method, preset), *args.train_arg], data,
+        cmd = train_command([*method_args(args.method, preset, args.task), *args.train_arg], data,
                             f"local/{args.task}_{args.demos}", run_dir / "train", f"curve_{args.task}",
                             seed=args.seed, **schedule)
     run_stage(cmd, run_dir / "train.log", env=env)
@@ -159,6 +160,8 @@ def main(argv: list[str] | None = None) -> None:
         suite_of(args.task)
     except ValueError as e:
         raise SystemExit(str(e)) from None
+    if not applies(args.method, args.task):
+        raise SystemExit(f"--method {args.method}: task {args.task!r} has no keyframe yaw to learn")
     if "--policy.use_amp=true" in (a.lower() for a in args.train_arg) and not cpu_has_native_bfloat16():
         # HEPConfig falls back to float32 here, but a --rev from before that check would autocast anyway
         raise SystemExit("--policy.use_amp=true: this CPU has no bfloat16 arithmetic (neither AMX nor AVX512-BF16), "

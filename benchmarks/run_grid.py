@@ -77,6 +77,9 @@ HEP_METHODS = {
     # range (generalization rows) the pair tells what the equivariance itself contributes.
     "hep_no_aug": ["--policy.augment_yaw_deg=0"],
     "hep_no_equi_no_aug": ["--policy.use_equivariance=false", "--policy.augment_yaw_deg=0"],
+    # Beyond the paper: the high level also learns the keypose yaw, modulo the task's symmetry (method_args adds
+    # ``--policy.keypose_yaw_symmetry`` from the UR5e task), at the loss weight measured on slide_block.
+    "hep_keypose_yaw": ["--policy.keypose_yaw_loss_weight=0.2"],
 }
 # LeRobot's diffusion policy (observation.state + observation.images.front), smaller than its default for CPU:
 # UNet (64,128,256) instead of (512,1024,2048), ResNet18 from scratch with GroupNorm (no download) on the front
@@ -102,15 +105,31 @@ def eval_args(suite_name: str, method: str) -> list[str]:
     return [*EVAL_ARGS.get(suite_name, []), *([] if method in IMAGE_METHODS else ["--env.pixel_cameras="])]
 
 
-def method_args(method: str, preset: Path) -> list[str]:
-    """lerobot-train flags of a grid method (HEP variants read the suite's CPU preset ``preset``)."""
+def keypose_yaw_symmetry(task: str) -> int:
+    """The symmetry ``m`` of a UR5e task's keyframe yaws (``Task.keypose_yaw_symmetry``); 0 for a task whose
+    keyframes keep the start yaw and for Meta-World's, whose HEP preset has no rotation to learn."""
+    from lerobot_hep.sim.tasks import TASKS  # imports MuJoCo: only for the rows that need it
+
+    return TASKS[task].keypose_yaw_symmetry if task in TASKS else 0
+
+
+def applies(method: str, task: str) -> bool:
+    """Whether a grid method has a row on ``task`` (hep_keypose_yaw only where the keyframes have a yaw to learn)."""
+    return method != "hep_keypose_yaw" or keypose_yaw_symmetry(task) > 0
+
+
+def method_args(method: str, preset: Path, task: str) -> list[str]:
+    """lerobot-train flags of a grid method on ``task`` (HEP variants read the suite's CPU preset ``preset``)."""
     if method == "diffusion":
         return DIFFUSION
     if method == "dp3":
         box = json.loads(preset.read_text())["policy"]
         return [*DP3, *(f"--policy.{k}=[{','.join(map(str, box[k]))}]" for k in ("workspace_min", "workspace_max")
                         if k in box)]
-    return [f"--config_path={preset}", *HEP_METHODS[method]]
+    if not applies(method, task):
+        raise ValueError(f"{method}: task {task!r} has no keyframe yaw to learn (Task.keypose_yaw_symmetry is 0)")
+    per_task = [f"--policy.keypose_yaw_symmetry={keypose_yaw_symmetry(task)}"] if method == "hep_keypose_yaw" else []
+    return [f"--config_path={preset}", *HEP_METHODS[method], *per_task]
 
 
 def train_range(yaw_range: str | None, region: str | None) -> str:
@@ -174,7 +193,8 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     row_dir.mkdir(parents=True)
     start, rev = time.time(), rev or code_rev()  # the code as the row starts (the checkout may move while it runs)
     suite, env = suite_of(task), tree_env(tree)
-    base = method_args(method, tree / "configs" / f"{suite.preset}.json")  # that tree's preset (configs/ links to it)
+    # that tree's preset (configs/ links to it)
+    base = method_args(method, tree / "configs" / f"{suite.preset}.json", task)
     checkpoint = row_dir / "train" / "checkpoints" / "last" / "pretrained_model"
     run_stage(train_command(base, data, f"local/{task}_{demos}", row_dir / "train", f"{method}_{task}_{demos}",
                             steps=steps, save_freq=steps, log_freq=max(1, min(50, steps // 10)), seed=seed),
@@ -520,6 +540,9 @@ def main(argv: list[str] | None = None) -> None:
             tag = f"[{i}/{len(todo)}] {t} demos={d} {m} seed={s}" + ("" if setting == "full" else f" {setting}")
             if (t, m, d, s, args.steps, setting) in done:
                 print(f"{tag}: already in {grid.name}, skipped", flush=True)
+                continue
+            if not applies(m, t):
+                print(f"{tag}: the task has no keyframe yaw to learn, skipped", flush=True)
                 continue
             row = run_row(out, t, d, m, s, args.steps, args.eval_episodes, args.object_yaw_range,
                           args.spawn_region, tree, rev)

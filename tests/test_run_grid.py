@@ -97,11 +97,30 @@ def test_dp3_rows_crop_to_the_suite_box():
 
     sim_preset = preset_path(run_grid.SUITES["sim"].preset)
     mw_preset = preset_path(run_grid.SUITES["metaworld"].preset)
-    assert run_grid.method_args("dp3", sim_preset) == run_grid.DP3  # HEP's default box, which DP3Config shares
-    mw = run_grid.method_args("dp3", mw_preset)
+    assert run_grid.method_args("dp3", sim_preset, "pick_lift") == run_grid.DP3  # HEP's box, which DP3Config shares
+    mw = run_grid.method_args("dp3", mw_preset, "push-v3")
     assert "--policy.workspace_min=[-0.35,0.35,-0.02]" in mw and "--policy.workspace_max=[0.35,1.05,0.5]" in mw
-    assert run_grid.method_args("hep_no_ft", sim_preset) == [f"--config_path={sim_preset}",
-                                                              "--policy.use_frame_transfer=false"]
+    assert run_grid.method_args("hep_no_ft", sim_preset, "pick_lift") == [f"--config_path={sim_preset}",
+                                                                          "--policy.use_frame_transfer=false"]
+
+
+def test_the_keypose_yaw_method_learns_each_task_s_own_symmetry(tmp_path, capsys):
+    """hep_keypose_yaw trains at the task's keyframe symmetry (4 for the cube tasks, 2 for the two-finger ones);
+    tasks with no keyframe yaw get no such row: the grid skips them and names why, a direct call refuses."""
+    from lerobot_hep.presets import preset_path
+
+    pytest.importorskip("mujoco")
+    preset = preset_path(run_grid.SUITES["sim"].preset)
+    for task, m in (("stack_blocks", 4), ("pick_lift", 4), ("slide_block", 2), ("open_drawer", 2)):
+        assert run_grid.method_args("hep_keypose_yaw", preset, task) == [
+            f"--config_path={preset}", "--policy.keypose_yaw_loss_weight=0.2", f"--policy.keypose_yaw_symmetry={m}"]
+    with pytest.raises(ValueError, match="task 'reach_target' has no keyframe yaw"):
+        run_grid.method_args("hep_keypose_yaw", preset, "reach_target")
+    run_grid.main(["--tasks", "reach_target,push-v3", "--methods", "hep_keypose_yaw", "--demos", "10",
+                   "--out", str(tmp_path)])
+    printed = capsys.readouterr().out
+    assert printed.count("no keyframe yaw to learn, skipped") == 2, printed
+    assert not (tmp_path / "data").exists() and not (tmp_path / "grid.jsonl").exists()  # nothing ran
 
 
 def test_only_image_policies_get_pixel_cameras_rendered_in_evaluation():

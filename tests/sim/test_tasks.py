@@ -2,10 +2,12 @@
 
 import numpy as np
 import pytest
+import torch
 
 pytest.importorskip("mujoco")
 
-from lerobot_hep.policy.geometry import from_pose10, pose10_yaw  # noqa: E402
+from lerobot_hep.policy.geometry import from_pose10, pose10_yaw, wrap_angle  # noqa: E402
+from lerobot_hep.policy.keypose_yaw import nearest_equivalent_yaw  # noqa: E402
 from lerobot_hep.sim.expert import (  # noqa: E402
     Keyframe,
     keyframe_passing_steps,
@@ -15,6 +17,7 @@ from lerobot_hep.sim.expert import (  # noqa: E402
 from lerobot_hep.sim.registration import TASK_NAMES  # noqa: E402
 from lerobot_hep.sim.scene import UR5eScene  # noqa: E402
 from lerobot_hep.sim.tasks import TASKS, make_task  # noqa: E402
+from lerobot_hep.sim.transforms import yaw_of  # noqa: E402
 
 
 def run_expert(scene, task, seed):
@@ -117,6 +120,36 @@ def test_keyframe_yaw_errors_are_taken_where_each_keyframe_was_passed_modulo_a_h
     turned = [Keyframe(k.pos, k.yaw + 1.1, k.gripper) for k in kfs]  # the rollout and script turned together
     assert np.allclose(keyframe_yaw_errors(turned, steps, yaws + 1.1), keyframe_yaw_errors(kfs, steps, yaws))
     assert keyframe_yaw_errors(kfs, steps[:1], yaws).shape == (1,)
+
+
+@pytest.mark.parametrize("name", [n for n in TASK_NAMES if TASKS[n].keypose_yaw_symmetry])
+def test_the_policy_s_yaw_rule_gives_back_the_expert_s_next_keyframe_yaw_at_every_step(name):
+    """HEP trained with ``--policy.keypose_yaw_symmetry`` at the task's value learns the next keyframe's yaw only
+    modulo 360/m degrees and turns it into the equivalent yaw nearest the gripper's measured one
+    (``nearest_equivalent_yaw``): at every step of the expert's demos that gives back the yaw the script commands.
+    Declaring more symmetry than the script keeps (a cube task at 8, a two-finger task at 4) breaks it."""
+    task = make_task(name)
+    m = task.keypose_yaw_symmetry
+    scene = UR5eScene(task)
+    try:
+        errors_twice = []
+        for seed in range(4):
+            _, actions, _, expert = run_expert(scene, task, seed)
+            scene.reset(seed)
+            errors = []
+            for t, action in enumerate(actions):
+                target = expert.keyframes[np.searchsorted(expert.keyframe_steps, t)].yaw
+                current = torch.tensor([yaw_of(scene.ee_pose()[1])])
+                for sym, out in ((m, errors), (2 * m, errors_twice)):
+                    decoded = nearest_equivalent_yaw(torch.tensor([target]), current, sym)
+                    out.append(float(wrap_angle(decoded - target)))
+                scene.set_ee_target(*from_pose10(action))
+                scene.step_control()
+            assert np.abs(errors).max() < 1e-6, (seed, np.degrees(np.abs(errors).max()))
+        if task.places_yaw:  # object yaws drawn over the whole circle
+            assert np.abs(errors_twice).max() > 0.1
+    finally:
+        scene.close()
 
 
 def test_keyframes_are_still_with_stable_gripper():

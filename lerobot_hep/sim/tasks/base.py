@@ -53,11 +53,6 @@ def free_body_pose(scene, joint: str) -> tuple[np.ndarray, np.ndarray]:
     return scene.data.qpos[adr:adr + 3].copy(), rot.reshape(3, 3)
 
 
-def grasp_yaw(object_yaw: float, current_yaw: float, period: float) -> float:
-    """The grasp yaw equivalent to ``object_yaw`` (mod ``period``, the object's symmetry) nearest ``current_yaw``."""
-    return current_yaw + wrap_angle(object_yaw - current_yaw, period)
-
-
 class Task:
     """Base class. Subclasses set ``name``, ``description``, ``max_steps``, ``objects_xml`` and implement
     ``reset``, ``is_success``, ``outcome`` and ``keyframes``."""
@@ -69,6 +64,10 @@ class Task:
     extra_xml: str = ""  # top-level MJCF sections (contact excludes, equality constraints, ...)
     places_xy: bool = True  # objects are placed with sample_xy (False: the task uses its own placement)
     places_yaw: bool = True  # objects get a free yaw from sample_yaw (False: no yaw, or a fixed facing)
+    # m > 0: the keyframes' yaw is set by the scene only modulo 360/m degrees (the symmetry of what the gripper grasps
+    # or pushes, and of its two fingers) and the script takes the yaw nearest the current one; 0: the keyframes keep
+    # the start yaw. The value to train HEP with ``--policy.keypose_yaw_symmetry`` on the task.
+    keypose_yaw_symmetry: int = 0
 
     def __init__(self) -> None:
         # Placement ranges; ``restrict`` narrows them for the generalization experiments (train on a part of
@@ -120,6 +119,13 @@ class Task:
         """The quantities :meth:`is_success` judges, by name (metres unless named otherwise): what a failed episode
         missed by, e.g. how far the block stopped from the goal."""
         raise NotImplementedError
+
+    def nearest_keyframe_yaw(self, yaw: float, current_yaw: float) -> float:
+        """The yaw equivalent to ``yaw`` modulo the task's symmetry (``360 / keypose_yaw_symmetry`` degrees) nearest
+        ``current_yaw``: the least turn that lines the gripper up (radians)."""
+        if self.keypose_yaw_symmetry <= 0:
+            raise ValueError(f"task {self.name!r} keeps the start yaw (keypose_yaw_symmetry=0): no yaw to line up")
+        return current_yaw + wrap_angle(yaw - current_yaw, 2 * np.pi / self.keypose_yaw_symmetry)
 
     def keyframes(self, scene, start_yaw: float) -> list:
         """The expert's script as :class:`lerobot_hep.sim.expert.Keyframe` list (object poses from ``reset``)."""

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_hep.policy.geometry import wrap_angle
 from lerobot_hep.sim.expert import Keyframe
 from lerobot_hep.sim.tasks.base import Task, set_fixed_body
 
@@ -14,6 +13,7 @@ HANDLE_Z = 0.065
 
 class OpenDrawer(Task):
     name = "open_drawer"
+    keypose_yaw_symmetry = 2  # the two fingers close on the handle either way round
     description = "open the drawer"
     max_steps = 100
     open_distance = 0.09
@@ -64,7 +64,7 @@ class OpenDrawer(Task):
         handle = self.center + HANDLE_X * d
         pulled = handle + self.pull * d
         # Fingers close along the pull direction (TCP y parallel to d): yaw = heading + 90 deg, mod 180.
-        yaw = start_yaw + wrap_angle(float(np.arctan2(d[1], d[0])) + np.pi / 2 - start_yaw, np.pi)
+        yaw = self.nearest_keyframe_yaw(float(np.arctan2(d[1], d[0])) + np.pi / 2, start_yaw)
         return [
             Keyframe((*handle, 0.16), yaw, 0.0, "above", speed=0.035, pause=1),
             Keyframe((*handle, 0.16), yaw, 0.5, "half_open", pause=3),

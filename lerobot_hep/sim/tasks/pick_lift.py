@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_hep.sim.expert import Keyframe
-from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, grasp_yaw, set_free_body
+from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, set_free_body
 
 
 class PickLift(Task):
     name = "pick_lift"
     description = "pick up the red block and lift it"
     max_steps = 80
+    keypose_yaw_symmetry = 4  # a cube's sides
     lift_height = 0.08
     objects_xml = block_xml("block", "0.85 0.2 0.15 1")
 
@@ -28,7 +29,7 @@ class PickLift(Task):
 
     def keyframes(self, scene, start_yaw):
         x, y, _ = self.block_pos
-        yaw = grasp_yaw(self.block_yaw, start_yaw, np.pi / 2)
+        yaw = self.nearest_keyframe_yaw(self.block_yaw, start_yaw)
         return [
             Keyframe((x, y, 0.12), yaw, 0.0, "pre_grasp", speed=0.035),
             Keyframe((x, y, BLOCK_HALF), yaw, 0.0, "grasp", speed=0.02, pause=2),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_hep.sim.expert import Keyframe
-from lerobot_hep.sim.tasks.base import Task, grasp_yaw, set_fixed_body
+from lerobot_hep.sim.tasks.base import Task, set_fixed_body
 
 HOUSING_TOP = 0.03
 PLUNGER_TOP = 0.05  # at rest
@@ -14,6 +14,7 @@ TRAVEL = 0.012
 
 class PushButton(Task):
     name = "push_button"
+    keypose_yaw_symmetry = 4  # the square button's sides
     description = "push the red button"
     max_steps = 50
     press_depth = 0.008
@@ -46,7 +47,7 @@ class PushButton(Task):
 
     def keyframes(self, scene, start_yaw):
         x, y = self.button_xy
-        yaw = grasp_yaw(self.button_yaw, start_yaw, np.pi / 2)
+        yaw = self.nearest_keyframe_yaw(self.button_yaw, start_yaw)
         start = tuple(scene.ee_pose()[0])
         # Closed fingers form the pusher; the pads reach 18 mm below the TCP: aim 4 mm past the travel stop.
         z_press = PLUNGER_TOP - TRAVEL + 0.018 - 0.004

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_hep.policy.geometry import wrap_angle
 from lerobot_hep.sim import constants as C
 from lerobot_hep.sim.expert import Keyframe
 from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, set_fixed_body, set_free_body
@@ -14,6 +13,7 @@ PAD_HALF_X = 0.011  # finger pads are 22 mm wide along the TCP x axis: the pushi
 
 class SlideBlock(Task):
     name = "slide_block"
+    keypose_yaw_symmetry = 2  # the two spread fingers push alike either way round
     description = "slide the red block onto the green target"
     max_steps = 80
     distance = 0.12
@@ -49,7 +49,7 @@ class SlideBlock(Task):
     def keyframes(self, scene, start_yaw):
         u = self.direction
         # TCP x along the push, the two spread fingers (gripper 0.7: 25 mm gap) press the face at two points.
-        yaw = start_yaw + wrap_angle(float(np.arctan2(u[1], u[0])) - start_yaw, np.pi)
+        yaw = self.nearest_keyframe_yaw(float(np.arctan2(u[1], u[0])), start_yaw)
         contact = BLOCK_HALF + PAD_HALF_X
         start = self.block_xy - u * (contact + 0.02)
         end = self.goal - u * contact

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_hep.sim.expert import Keyframe
-from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, grasp_yaw, set_free_body
+from lerobot_hep.sim.tasks.base import BLOCK_HALF, Task, block_xml, free_body_pose, set_free_body
 
 
 class StackBlocks(Task):
     name = "stack_blocks"
+    keypose_yaw_symmetry = 4  # a cube's sides
     description = "stack the red block on the blue block"
     max_steps = 120
     min_separation = 0.1
@@ -40,8 +41,8 @@ class StackBlocks(Task):
 
     def keyframes(self, scene, start_yaw):
         (rx, ry), (bx, by) = self.red_xy, self.blue_xy
-        pick_yaw = grasp_yaw(self.red_yaw, start_yaw, np.pi / 2)
-        place_yaw = grasp_yaw(self.blue_yaw, pick_yaw, np.pi / 2)  # align the cubes' faces
+        pick_yaw = self.nearest_keyframe_yaw(self.red_yaw, start_yaw)
+        place_yaw = self.nearest_keyframe_yaw(self.blue_yaw, pick_yaw)  # align the cubes' faces
         place_z = 3 * BLOCK_HALF + 0.004
         return [
             Keyframe((rx, ry, 0.12), pick_yaw, 0.0, "pre_grasp", speed=0.035),
