@@ -119,6 +119,33 @@ def test_short_depth_episodes_encode_append_and_decode(tmp_path, lengths, lerobo
 
 
 @pytest.mark.slow
+def test_resumed_recording_appends_episodes_and_keeps_the_saved_ones(recorded, tmp_path):
+    """``--resume=true`` through the wrapper (docs/hardware.md): one more episode lands after the two saved ones,
+    whose frames read back unchanged, and every depth frame of the three decodes."""
+    import shutil
+
+    root = tmp_path / "ds"
+    shutil.copytree(recorded, root)
+    keys = ("observation.state", "action", "observation.images.front", "observation.images.front_depth")
+    before = load(root)
+    saved = [{k: before[i][k] for k in keys} for i in range(len(before))]
+    proc = record(root, "--resume=true", episodes=1)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ds = load(root)
+    lengths = list(ds.meta.episodes["length"])
+    assert ds.meta.total_episodes == 3 and len(ds) == sum(lengths) and lengths[2] >= 1, lengths
+    assert lengths[:2] == list(before.meta.episodes["length"])
+    for i, frame in enumerate(saved):
+        for k in keys:
+            torch.testing.assert_close(ds[i][k], frame[k], rtol=0, atol=0, msg=f"frame {i} {k}")
+    for i in range(len(saved), len(ds)):  # a frame that does not decode raises here (FrameTimestampError)
+        assert int(ds[i]["episode_index"]) == 2
+        for camera in ("front", "left", "right"):
+            depth = ds[i][f"observation.images.{camera}_depth"]
+            assert depth.shape == (1, 48, 64) and torch.isfinite(depth).all() and 0.3 < float(depth.median()) < 3.0
+
+
+@pytest.mark.slow
 def test_short_episodes_are_saved_and_every_depth_frame_decodes(tmp_path):
     """Episodes of 0.3 s at 10 fps (one to three frames), where LeRobot's default depth encoder stops the recording
     or leaves depth frames that do not decode (lerobot_hep.real.record)."""
