@@ -50,13 +50,13 @@ from run_grid import (
     EVAL_SEED0,
     METHODS,
     REPO,
-    applies,
     checkout,
     code_rev,
     demos_dataset,
     eval_args,
     load_rows,
     machine,
+    method_applies,
     method_args,
     tree_env,
 )
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> None:
         suite_of(args.task)
     except ValueError as e:
         raise SystemExit(str(e)) from None
-    if not applies(args.method, args.task):
+    if not method_applies(args.method, args.task):
         raise SystemExit(f"--method {args.method}: task {args.task!r} has no keyframe yaw to learn")
     if "--policy.use_amp=true" in (a.lower() for a in args.train_arg) and not cpu_has_native_bfloat16():
         # HEPConfig falls back to float32 here, but a --rev from before that check would autocast anyway

@@ -113,7 +113,7 @@ def keypose_yaw_symmetry(task: str) -> int:
     return TASKS[task].keypose_yaw_symmetry if task in TASKS else 0
 
 
-def applies(method: str, task: str) -> bool:
+def method_applies(method: str, task: str) -> bool:
     """Whether a grid method has a row on ``task`` (hep_keypose_yaw only where the keyframes have a yaw to learn)."""
     return method != "hep_keypose_yaw" or keypose_yaw_symmetry(task) > 0
 
@@ -126,7 +126,7 @@ def method_args(method: str, preset: Path, task: str) -> list[str]:
         box = json.loads(preset.read_text())["policy"]
         return [*DP3, *(f"--policy.{k}=[{','.join(map(str, box[k]))}]" for k in ("workspace_min", "workspace_max")
                         if k in box)]
-    if not applies(method, task):
+    if not method_applies(method, task):
         raise ValueError(f"{method}: task {task!r} has no keyframe yaw to learn (Task.keypose_yaw_symmetry is 0)")
     per_task = [f"--policy.keypose_yaw_symmetry={keypose_yaw_symmetry(task)}"] if method == "hep_keypose_yaw" else []
     return [f"--config_path={preset}", *HEP_METHODS[method], *per_task]
@@ -541,7 +541,7 @@ def main(argv: list[str] | None = None) -> None:
             if (t, m, d, s, args.steps, setting) in done:
                 print(f"{tag}: already in {grid.name}, skipped", flush=True)
                 continue
-            if not applies(m, t):
+            if not method_applies(m, t):
                 print(f"{tag}: the task has no keyframe yaw to learn, skipped", flush=True)
                 continue
             row = run_row(out, t, d, m, s, args.steps, args.eval_episodes, args.object_yaw_range,
