@@ -7,15 +7,22 @@ start of a segment, the low level learns that turn from those few turning frames
 carries its keyframe's yaw, though, and the high level sees the whole scene: so it learns the yaw here, on every
 frame, and the low level gets it as one more conditioning pose.
 
-At every voxel the head predicts a planar vector (one :func:`~.stacked_voxel.planar_vector_reps` field: it turns
-with the scene). At the keypose voxel its angle ``phi`` is the yaw modulo ``2 pi / m`` (``m``: the symmetry, e.g. 2
-for a two-finger gripper pushing a face, 4 for grasping a cube), trained with ``1 - cos(m (phi - psi))`` against the
-demonstrated ``psi``, a loss that every ``psi + 2 pi k / m`` minimizes alike. At planning the candidate nearest the
-current yaw is taken (:func:`nearest_equivalent_yaw`; the simulated experts choose their keyframes' yaw that way).
+At every voxel the head predicts a planar vector that turns with frequency ``m`` (``m``: the symmetry, e.g. 2 for
+a two-finger gripper pushing a face, 4 for grasping a cube; :func:`~.stacked_voxel.planar_vector_reps`): turning the
+scene by ``theta`` turns it by ``m theta``. At the keypose voxel its angle ``alpha`` is ``m`` times the yaw, so the
+yaw modulo ``2 pi / m`` is ``alpha / m``; it is trained with ``1 - cos(alpha - m psi)`` against the demonstrated
+``psi``, a loss that every ``psi + 2 pi k / m`` minimizes alike. At planning the candidate nearest the current yaw
+is taken (:func:`nearest_equivalent_yaw`; the simulated experts choose their keyframes' yaw that way).
 
-Symmetry: turning the scene by ``theta`` about z turns the vectors by ``theta`` and moves them with the grid, adds
-``theta`` to the current yaw and so to the chosen candidate: the planned yaw is SO(2)-equivariant (exactly for the
-quarter turns of the voxel grid) and translation-invariant.
+Why frequency ``m`` and not an ordinary vector at the yaw: a cube turned by a quarter turn is the same cube, so
+whatever the network computes from it comes back after a quarter turn, while the yaw to name has moved on by a
+quarter turn. ``m`` times the yaw comes back with the cube; an ordinary vector at the yaw cannot (equivariance makes
+it vanish on a symmetric object), and on stack_blocks (``m = 4``) such a head's training yaw error stayed at chance.
+A push direction (slide_block) is a full-circle quantity, where either works.
+
+Symmetry: turning the scene by ``theta`` about z turns the vectors by ``m theta`` and moves them with the grid,
+adds ``theta`` to the current yaw and so to the chosen candidate: the planned yaw is SO(2)-equivariant (exactly for
+the quarter turns of the voxel grid) and translation-invariant.
 """
 
 from __future__ import annotations
@@ -33,20 +40,34 @@ from .voxelize import escnn_grid_to_xyz
 
 
 class KeyposeYawHead(nn.Module):
-    """U-Net features -> one planar vector per voxel, ``(B, G, G, G, 2)`` indexed ``[b, ix, iy, iz, (v_x, v_y)]``.
+    """U-Net features -> one planar vector of frequency ``symmetry`` per voxel, ``(B, G, G, G, 2)`` indexed
+    ``[b, ix, iy, iz, (v_x, v_y)]``: its angle is ``symmetry`` times the keypose yaw there (module doc).
 
-    A 1x1x1 equivariant convolution from the regular fields of ``in_type`` to the planar-vector field type; He
-    initialised (not zero: the yaw of a zero vector is undefined).
+    A 1x1x1 equivariant convolution from the regular fields of ``in_type`` to that field type; He initialised (not
+    zero: the angle of a zero vector is undefined). The ``frequency`` buffer marks checkpoints of this head: one
+    without it comes from lerobot-hep 0.3 or earlier, whose head read the yaw itself off an ordinary vector.
     """
 
-    def __init__(self, in_type: enn.FieldType) -> None:
+    def __init__(self, in_type: enn.FieldType, symmetry: int) -> None:
         super().__init__()
         gspace = in_type.gspace
-        self.conv = equivariant_conv3d(in_type, enn.FieldType(gspace, planar_vector_reps(gspace.fibergroup)), 1)
+        reps = planar_vector_reps(gspace.fibergroup, symmetry)
+        self.conv = equivariant_conv3d(in_type, enn.FieldType(gspace, reps), 1)
+        self.register_buffer("frequency", torch.tensor(symmetry))
+        self.register_load_state_dict_pre_hook(_refuse_ordinary_vector_heads)
 
     def forward(self, features: enn.GeometricTensor) -> Tensor:
         vectors = self.conv(features).tensor  # (B, 2, -Z, -Y, X): escnn order
         return torch.stack([escnn_grid_to_xyz(vectors[:, i]) for i in range(2)], dim=-1)
+
+
+def _refuse_ordinary_vector_heads(module, state_dict, prefix, *_) -> None:
+    if any(k.startswith(prefix) for k in state_dict) and f"{prefix}frequency" not in state_dict:
+        raise ValueError(
+            "this HEP checkpoint's keypose yaw head was written by lerobot-hep 0.3 or earlier, whose head read the yaw "
+            "off an ordinary vector; since 0.4 it predicts m times the yaw (a frequency-m vector, "
+            "lerobot_hep/policy/keypose_yaw.py), so its weights mean something else: retrain it, or load it in an "
+            "environment with lerobot_policy_hep==0.3.0")
 
 
 def vectors_at(vectors: Tensor, index: Tensor) -> Tensor:
@@ -56,26 +77,28 @@ def vectors_at(vectors: Tensor, index: Tensor) -> Tensor:
 
 
 def yaw_alignment(vectors: Tensor, yaw: Tensor, symmetry: int) -> Tensor:
-    """``cos(m (phi - psi))`` ``(B,)`` of ``(B, 2)`` vectors at angle ``phi`` against yaws ``psi`` ``(B,)``: 1 where
-    ``phi`` is one of the yaws equivalent to ``psi`` modulo ``2 pi / m``, smooth in the vector (0 at a zero vector)."""
+    """``cos(alpha - m psi)`` ``(B,)`` of ``(B, 2)`` vectors at angle ``alpha`` against yaws ``psi`` ``(B,)``: 1 where
+    ``alpha / m`` is one of the yaws equivalent to ``psi`` modulo ``2 pi / m``, smooth in the vector (0 at a zero
+    vector)."""
     x, y = vectors[..., 0].float(), vectors[..., 1].float()
     target = torch.polar(torch.ones_like(yaw, dtype=torch.float32), -symmetry * yaw.float())
-    # |z|^2 from the components: the gradient of abs() at a zero vector is NaN
-    return (torch.complex(x, y) ** symmetry * target).real / (x * x + y * y + 1e-12) ** (symmetry / 2)
+    # |v| from the components: the gradient of abs() at a zero vector is NaN
+    return (torch.complex(x, y) * target).real / (x * x + y * y + 1e-12).sqrt()
 
 
 def keypose_yaw_loss(vectors: Tensor, yaw: Tensor, symmetry: int) -> tuple[Tensor, Tensor]:
-    """The loss ``mean(1 - cos(m (phi - psi)))`` and the ``(B,)`` angle errors ``|phi - psi|`` modulo ``2 pi / m``
-    (radians, for logging)."""
+    """The loss ``mean(1 - cos(alpha - m psi))`` and the ``(B,)`` angle errors ``|alpha / m - psi|`` modulo
+    ``2 pi / m`` (radians, for logging)."""
     loss = (1 - yaw_alignment(vectors, yaw, symmetry)).mean()
     with torch.no_grad():
-        errors = wrap_angle(vector_yaw(vectors) - yaw, 2 * math.pi / symmetry).abs()
+        errors = wrap_angle(vector_yaw(vectors, symmetry) - yaw, 2 * math.pi / symmetry).abs()
     return loss, errors
 
 
-def vector_yaw(vectors: Tensor) -> Tensor:
-    """``(..., 2)`` -> ``(...)`` angles ``atan2(v_y, v_x)`` (radians)."""
-    return torch.atan2(vectors[..., 1], vectors[..., 0])
+def vector_yaw(vectors: Tensor, symmetry: int) -> Tensor:
+    """``(..., 2)`` vectors of frequency ``m`` -> ``(...)`` one of the yaws they name, ``atan2(v_y, v_x) / m``
+    (radians; the others differ by multiples of ``2 pi / m``)."""
+    return torch.atan2(vectors[..., 1], vectors[..., 0]) / symmetry
 
 
 def nearest_equivalent_yaw(yaw: Tensor, reference: Tensor, symmetry: int) -> Tensor:

@@ -283,8 +283,10 @@ def make_noise_scheduler(config: HEPConfig) -> DDPMScheduler | DDIMScheduler:
 
 
 # Buffers that hold learned state; escnn's other buffers (sampled filter bases, index maps, change-of-basis
-# matrices, and the filters it expands in eval mode) are rebuilt from the architecture.
+# matrices, and the filters it expands in eval mode) are rebuilt from the architecture. A checkpoint also keeps the
+# yaw head's ``frequency``, which marks that head's version (keypose_yaw.py).
 _LEARNED_BUFFERS = ("running_mean", "running_var", "num_batches_tracked")
+_SAVED_BUFFERS = (*_LEARNED_BUFFERS, "keypose_yaw_head.frequency")
 
 
 def _refuse_version_0_1_checkpoints(module, state_dict, prefix, *_) -> None:
@@ -357,7 +359,8 @@ class HEPModel(nn.Module):
         self.high_encoder = stacked_voxels(ws_extent, config.grid_size, 3 + int(config.keypose_gripper_input))
         self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=tuple(map(fields, config.unet_widths)))
         # beyond the paper: the keypose's yaw, read from the same features (keypose_yaw.py)
-        self.keypose_yaw_head = KeyposeYawHead(self.high_unet.out_type) if config.keypose_yaw_symmetry else None
+        m = config.keypose_yaw_symmetry
+        self.keypose_yaw_head = KeyposeYawHead(self.high_unet.out_type, m) if m else None
         # Without Frame Transfer the low level sees the whole workspace around its centre instead of a local window.
         low_extent = torch.full((3,), config.local_window) if config.use_frame_transfer else ws_extent
         self.register_buffer("local_min", -low_extent / 2, persistent=False)
@@ -408,9 +411,9 @@ class HEPModel(nn.Module):
         return self
 
     def _persist_learned_buffers_only(self) -> None:
-        for module in self.modules():
+        for prefix, module in self.named_modules():
             for name in module._buffers:
-                if not name.endswith(_LEARNED_BUFFERS):
+                if not f"{prefix}.{name}".endswith(_SAVED_BUFFERS):
                     module._non_persistent_buffers_set.add(name)
 
     def _refresh_cached_filters(self) -> None:
@@ -426,7 +429,7 @@ class HEPModel(nn.Module):
 
     def high_level(self, cloud: Tensor, states: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
         """``(B, N, 6)`` cloud -> ``(B, G, G, G)`` invariant logits over the workspace grid, indexed (x, y, z), and
-        with ``keypose_yaw_symmetry`` the yaw head's ``(B, G, G, G, 2)`` planar vectors (None without).
+        with ``keypose_yaw_symmetry`` the yaw head's ``(B, G, G, G, 2)`` frequency-m vectors (None without).
 
         ``states`` ``(B, n_state_history, D)``: the (normalized) state history, required with
         ``keypose_gripper_input``, whose current gripper opening, invariant under T(3) x SO(2), joins every point's
@@ -500,8 +503,9 @@ class HEPModel(nn.Module):
             raise ValueError("keypose_yaw_symmetry: the keypose yaw is the candidate nearest the current one, so the "
                              "high level needs the state history")
         index = voxel_index(keypose, self.workspace_min, self.workspace_max, self.config.grid_size)
-        phi = vector_yaw(vectors_at(vectors, index))
-        return nearest_equivalent_yaw(phi, pose10_yaw(states[:, -1]).to(phi), self.config.keypose_yaw_symmetry)
+        m = self.config.keypose_yaw_symmetry
+        phi = vector_yaw(vectors_at(vectors, index), m)
+        return nearest_equivalent_yaw(phi, pose10_yaw(states[:, -1]).to(phi), m)
 
     # --- low level -----------------------------------------------------------------------------------------------
     def frame_origin(self, keypose: Tensor) -> Tensor:

@@ -17,10 +17,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from escnn import gspaces
 from escnn import nn as enn
-from escnn.group import Group, Representation
+from escnn.group import Group, Representation, directsum
 from torch import Tensor, nn
 
 from .mixed_precision import Linear
@@ -34,19 +35,25 @@ def check_group_order(group_order: int) -> int:
     return int(group_order)
 
 
-def planar_vector_reps(group: Group) -> list[Representation]:
-    """Representations of ``C_N`` under which a planar vector ``(v_x, v_y)`` transforms, as escnn fields.
+def planar_vector_reps(group: Group, frequency: int = 1) -> list[Representation]:
+    """Representations of ``C_N`` under which a planar vector ``(v_x, v_y)`` transforms that turns by
+    ``frequency * theta`` when the scene turns by ``theta`` (1: an ordinary vector; ``m``: the angle of something
+    defined modulo ``2 pi / m``, such as a cube's yaw), as escnn fields.
 
-    ``N >= 3``: one 2-D ``irrep(1)`` (rotation by ``2 pi k / N``, counter-clockwise, x -> y).
-    ``N == 2``: the half turn negates both entries: two copies of the 1-D sign irrep (C2 has no 2-D irrep).
-    ``N == 1``: two invariant scalars (no symmetry).
+    With ``k = frequency mod N``: ``k == 0``, two invariant scalars (always so on C1, the no-symmetry case);
+    ``2 k == N``, two copies of the 1-D sign irrep (each turn by ``2 pi / N`` negates both entries); ``2 k < N``, the
+    2-D ``irrep(k)`` (counter-clockwise, x -> y); ``2 k > N``, ``irrep(N - k)`` with ``v_y`` flipped (turning by
+    ``-(N - k) theta`` is turning by ``k theta`` on ``C_N``).
     """
     n = group.order()
-    if n == 1:
+    k = frequency % n
+    if k == 0:
         return [group.trivial_representation] * 2
-    if n == 2:
-        return [group.irrep(1)] * 2
-    return [group.irrep(1)]
+    if 2 * k == n:
+        return [group.irrep(k)] * 2
+    if 2 * k < n:
+        return [group.irrep(k)]
+    return [directsum([group.irrep(n - k)], change_of_basis=np.diag([1.0, -1.0]), name=f"planar_frequency_{k}")]
 
 
 class StackedVoxelEncoder(nn.Module):

@@ -21,13 +21,18 @@ def unit(angle):
 
 @pytest.mark.parametrize("symmetry", [1, 2, 4])
 def test_the_alignment_is_the_cosine_of_the_m_fold_angle(symmetry):
+    """A vector at ``m phi`` names the yaws ``phi + 2 pi k / m``: its alignment with ``psi`` is ``cos(m (phi - psi))``
+    at any length, and ``vector_yaw`` gives one of those yaws back."""
     gen = torch.Generator().manual_seed(0)
     phi, psi = (torch.rand(2, 64, generator=gen) * 2 - 1) * math.pi
     scale = 0.1 + 3 * torch.rand(64, 1, generator=gen)
+    vectors = scale * unit(symmetry * phi)
     expected = torch.cos(symmetry * (phi - psi))
-    assert torch.allclose(yaw_alignment(scale * unit(phi), psi, symmetry), expected, atol=1e-5)
+    assert torch.allclose(yaw_alignment(vectors, psi, symmetry), expected, atol=1e-5)
     # every yaw equivalent modulo 2 pi / m is as good
-    assert torch.allclose(yaw_alignment(unit(phi), psi + 2 * math.pi / symmetry, symmetry), expected, atol=1e-5)
+    assert torch.allclose(yaw_alignment(vectors, psi + 2 * math.pi / symmetry, symmetry), expected, atol=1e-5)
+    period = 2 * math.pi / symmetry
+    assert torch.allclose(wrap_angle(vector_yaw(vectors, symmetry) - phi, period), torch.zeros(64), atol=1e-5)
     zero = torch.zeros(3, 2, requires_grad=True)
     yaw_alignment(zero, psi[:3], symmetry).sum().backward()
     assert zero.grad.isfinite().all()
@@ -80,7 +85,8 @@ def test_the_plan_turns_with_the_scene(yaw_model, quarter_turns):
         plan, plan_r = model.plan_keypose(cloud, states), model.plan_keypose(rot(cloud), rot(states))
         actions, _ = model.generate(cloud, states, noise=noise)
         actions_r, _ = model.generate(rot(cloud), rot(states), noise=POSE10.rotate_z(noise, angle))
-    turned = POSE10.rotate_z(torch.cat([vectors, torch.zeros(*vectors.shape[:-1], 8)], -1), angle)[..., :2]
+    # frequency m = 2: the vectors turn by twice the scene's angle
+    turned = POSE10.rotate_z(torch.cat([vectors, torch.zeros(*vectors.shape[:-1], 8)], -1), 2 * angle)[..., :2]
     assert relative_error(vectors_r, torch.rot90(turned, quarter_turns, dims=(1, 2))) < 1e-4
     assert relative_error(plan_r.keypose, rot(torch.cat([plan.keypose, torch.zeros(2, 7)], -1))[:, :3]) < 1e-5
     assert torch.allclose(wrap_angle(plan_r.yaw - plan.yaw - angle, 2 * math.pi), torch.zeros(2), atol=1e-4)
@@ -149,7 +155,9 @@ def bar_scenes(batch, gen):
 
 def test_the_high_level_learns_a_yaw_set_by_the_scene():
     """50 steps on bars at random yaws: the yaw head's error at the keypose on 32 other bars drops from chance
-    (45 degrees modulo a half turn) to under 0.6 of it (about 20 degrees after 50 steps, 13 after 80)."""
+    (45 degrees modulo a half turn) to under a quarter of it (3.3 degrees after 50 steps, 1.7 after 80). A bar turned
+    by a half turn is the same bar: lerobot-hep 0.3's head, an ordinary vector at the yaw, got to 20.8 and 10.9
+    degrees, and fails this bound."""
     torch.manual_seed(0)
     model = HEPModel(make_config(keypose_yaw_symmetry=2))
     _, states = block_scenes(seeds=(0,))
@@ -174,7 +182,7 @@ def test_the_high_level_learns_a_yaw_set_by_the_scene():
         optimizer.step()
     after = error_deg()
     assert 35 < before < 55, before
-    assert after < 0.6 * before, (before, after)
+    assert after < 0.25 * before, (before, after)
 
 
 def test_policy_training_logs_the_yaw_and_trains_its_head(tmp_path):
@@ -204,6 +212,36 @@ def test_bad_yaw_settings_are_refused(overrides, match):
         make_config(**overrides)
 
 
-def test_vector_yaw_is_atan2():
+def test_vector_yaw_is_atan2_over_the_frequency():
     v = torch.tensor([[0.0, 2.0], [-1.0, 0.0]])
-    assert torch.allclose(vector_yaw(v), torch.tensor([math.pi / 2, math.pi]))
+    assert torch.allclose(vector_yaw(v, 1), torch.tensor([math.pi / 2, math.pi]))
+    assert torch.allclose(vector_yaw(v, 4), torch.tensor([math.pi / 8, math.pi / 4]))
+
+
+@pytest.mark.parametrize("group_order", [1, 2, 3, 4, 8])
+def test_frequency_m_vectors_turn_m_times_as_far_as_the_scene(group_order):
+    """``planar_vector_reps(C_N, m)``: a turn by ``theta = 2 pi j / N`` acts on the vector as the rotation by
+    ``m theta``, for every ``m`` (also where ``m`` is a multiple of ``N``, or above ``N / 2``)."""
+    from escnn.group import cyclic_group, directsum
+
+    from lerobot_hep.policy.stacked_voxel import planar_vector_reps
+
+    group = cyclic_group(group_order)
+    for frequency in range(10):
+        rep = directsum(planar_vector_reps(group, frequency))
+        for j in range(group_order):
+            a = frequency * 2 * math.pi * j / group_order
+            expected = torch.tensor([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]], dtype=torch.float64)
+            got = torch.from_numpy(rep(group.element(j)))
+            assert torch.allclose(got, expected, atol=1e-9), (frequency, j, got)
+
+
+def test_a_checkpoint_of_the_earlier_yaw_head_is_refused_by_name(yaw_model):
+    """lerobot-hep 0.3 read the yaw off an ordinary vector: its yaw-head weights load into this head's shapes only by
+    chance and would mean something else, so a state dict without the head's ``frequency`` marker is refused."""
+    state = {k: v for k, v in yaw_model.state_dict().items() if k != "keypose_yaw_head.frequency"}
+    fresh = HEPModel(yaw_model.config)
+    with pytest.raises(ValueError, match="written by lerobot-hep 0.3 or earlier"):
+        fresh.load_state_dict(state)
+    fresh.load_state_dict(yaw_model.state_dict())  # this version's own checkpoint loads
+    assert int(fresh.keypose_yaw_head.frequency) == 2
