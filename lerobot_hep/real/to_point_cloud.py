@@ -39,6 +39,7 @@ from .calibration import Calibration, load_calibration
 from .errors import CalibrationError
 
 logger = logging.getLogger(__name__)
+MIN_EPISODE_FRAMES = 2  # shorter episodes are left out of the converted dataset, with a warning (convert)
 MIN_DEPTH_M = 0.1  # depth kept for fusion, metres: nearer pixels are invalid (0 mm decodes to the quantizer's minimum)
 MAX_DEPTH_M = 3.0  # farther pixels are dropped (beyond a D455's useful range on a table top)
 
@@ -124,14 +125,25 @@ def convert(src: str | Path, dst: str | Path, calibration: str | Path | Calibrat
     if keep_images:
         for key in rgb_keys:
             out_feats[key] = {k: v for k, v in feats[key].items() if k in ("dtype", "shape", "names")}
+    lengths = dict(zip(src_ds.meta.episodes["episode_index"], src_ds.meta.episodes["length"], strict=True))
+    # LeRobot 0.6.1 leaves a one-frame episode's statistics of an (N, 6) feature unreduced over the points, and
+    # saving the next episode then fails; one frame holds no motion to learn from either
+    if all(n < MIN_EPISODE_FRAMES for n in lengths.values()):
+        raise ValueError(f"{src}: every episode has fewer than {MIN_EPISODE_FRAMES} frames ({sorted(lengths.values())})"
+                         ": nothing to convert")
+    for ep in sorted(e for e, n in lengths.items() if n < MIN_EPISODE_FRAMES):
+        logger.warning("episode %d of %s has %d frame(s), fewer than %d: not converted (the recording keeps it)", ep,
+                       src, lengths[ep], MIN_EPISODE_FRAMES)
     dst_ds = LeRobotDataset.create(dst_repo_id, src_ds.fps, features=out_feats, root=dst,
                                    robot_type=src_ds.meta.robot_type, use_videos=keep_images)
     ep_index = src_ds.hf_dataset["episode_index"]
     try:
         current = None
         for i in range(len(src_ds)):
-            item = src_ds[i]
             ep = int(ep_index[i])
+            if lengths[ep] < MIN_EPISODE_FRAMES:
+                continue
+            item = src_ds[i]
             if current is not None and ep != current:
                 dst_ds.save_episode()
             current = ep

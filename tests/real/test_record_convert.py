@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+SMALL_IMAGES = {"sim_image_height": 48, "sim_image_width": 64}
 LAUNCH = [sys.executable, "-m", "lerobot_hep.real.record"]  # lerobot-record as docs/hardware.md runs it
 # what the recorder gets of the environment; its thread count follows the suite's (scripts/test.sh)
 SUBPROCESS_ENV = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl",
@@ -146,9 +147,10 @@ def test_resumed_recording_appends_episodes_and_keeps_the_saved_ones(recorded, t
 
 
 @pytest.mark.slow
-def test_short_episodes_are_saved_and_every_depth_frame_decodes(tmp_path):
+def test_short_episodes_are_saved_and_every_depth_frame_decodes(tmp_path, caplog):
     """Episodes of 0.3 s at 10 fps (one to three frames), where LeRobot's default depth encoder stops the recording
-    or leaves depth frames that do not decode (lerobot_hep.real.record)."""
+    or leaves depth frames that do not decode (lerobot_hep.real.record); converted, the one-frame episodes are left
+    out by name (LeRobot cannot save their point-cloud statistics) and the others kept whole."""
     root = tmp_path / "ds"
     proc = record(root, episodes=4, episode_time_s=0.3)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -159,6 +161,23 @@ def test_short_episodes_are_saved_and_every_depth_frame_decodes(tmp_path):
         for camera in ("front", "left", "right"):
             depth = ds[i][f"observation.images.{camera}_depth"]
             assert depth.shape == (1, 48, 64) and torch.isfinite(depth).all() and 0.3 < float(depth.median()) < 3.0
+    from lerobot_hep.real.calibration import save_calibration
+    from lerobot_hep.real.config_ur5e import UR5eConfig
+    from lerobot_hep.real.sim_backends import ground_truth_calibration
+    from lerobot_hep.real.to_point_cloud import convert
+    from lerobot_hep.real.ur5e import UR5e
+
+    with UR5e(UR5eConfig(backend="sim", calibration_dir=tmp_path, **SMALL_IMAGES)) as robot:
+        save_calibration(ground_truth_calibration(robot.cameras), tmp_path / "calib.json")
+    with caplog.at_level("WARNING", logger="lerobot_hep.real.to_point_cloud"):
+        convert(root, tmp_path / "hep", tmp_path / "calib.json", 64, "local/ur5e_sim")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    converted = LeRobotDataset("local/ur5e_hep", root=tmp_path / "hep")
+    kept = [n for n in lengths if n >= 2]
+    assert list(converted.meta.episodes["length"]) == kept and len(converted) == sum(kept)
+    skipped = [f"episode {e} of " for e, n in enumerate(lengths) if n < 2]
+    assert sum(any(s in r.getMessage() for r in caplog.records) for s in skipped) == len(skipped), caplog.text
 
 
 def test_convert_to_point_clouds_matches_the_sim(recorded, tmp_path):
