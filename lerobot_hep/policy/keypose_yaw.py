@@ -17,8 +17,9 @@ is taken (:func:`nearest_equivalent_yaw`; the simulated experts choose their key
 Why frequency ``m`` and not an ordinary vector at the yaw: a cube turned by a quarter turn is the same cube, so
 whatever the network computes from it comes back after a quarter turn, while the yaw to name has moved on by a
 quarter turn. ``m`` times the yaw comes back with the cube; an ordinary vector at the yaw cannot (equivariance makes
-it vanish on a symmetric object), and on stack_blocks (``m = 4``) such a head's training yaw error stayed at chance.
-A push direction (slide_block) is a full-circle quantity, where either works.
+it vanish on a symmetric object), as a bar's yaw in ``tests/policy/test_keypose_yaw.py`` shows. A push direction
+(slide_block) is a full-circle quantity, where either works. On stack_blocks' cubes both heads have stayed at chance
+so far (docs/design.md).
 
 Symmetry: turning the scene by ``theta`` about z turns the vectors by ``m theta`` and moves them with the grid,
 adds ``theta`` to the current yaw and so to the chosen candidate: the planned yaw is SO(2)-equivariant (exactly for
