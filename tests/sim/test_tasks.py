@@ -21,7 +21,7 @@ from lerobot_hep.sim.transforms import yaw_of  # noqa: E402
 
 
 def run_expert(scene, task, seed):
-    """Returns (success, actions (T, 10), states (T, 10), expert)."""
+    """Returns (success, actions (T, 10), states (T, 5): TCP position, gripper reading and TCP yaw, expert)."""
     scene.reset(seed)
     expert = task.make_expert(scene)
     actions, states = [], []
@@ -29,7 +29,7 @@ def run_expert(scene, task, seed):
         a = expert.act()
         actions.append(a)
         pos, rot = scene.ee_pose()
-        states.append(np.r_[pos, scene.gripper_position()])
+        states.append(np.r_[pos, scene.gripper_position(), yaw_of(rot)])
         scene.set_ee_target(*from_pose10(a))
         scene.step_control()
     return task.is_success(scene), np.array(actions), np.array(states), expert
@@ -126,28 +126,25 @@ def test_keyframe_yaw_errors_are_taken_where_each_keyframe_was_passed_modulo_a_h
 def test_the_policy_s_yaw_rule_gives_back_the_expert_s_next_keyframe_yaw_at_every_step(name):
     """HEP trained with ``--policy.keypose_yaw_symmetry`` at the task's value learns the next keyframe's yaw only
     modulo 360/m degrees and turns it into the equivalent yaw nearest the gripper's measured one
-    (``nearest_equivalent_yaw``): at every step of the expert's demos that gives back the yaw the script commands.
-    Declaring more symmetry than the script keeps (a cube task at 8, a two-finger task at 4) breaks it."""
+    (``nearest_equivalent_yaw``): at every step of the expert's demos that gives back the yaw the script commands,
+    from the yaw the gripper actually has there, and reading the yaws modulo half that period does not. (The script
+    picks its yaws with the same ``m``, ``Task.nearest_keyframe_yaw``, so this does not judge ``m`` itself.)"""
     task = make_task(name)
     m = task.keypose_yaw_symmetry
     scene = UR5eScene(task)
     try:
         errors_twice = []
         for seed in range(4):
-            _, actions, _, expert = run_expert(scene, task, seed)
-            scene.reset(seed)
-            errors = []
-            for t, action in enumerate(actions):
-                target = expert.keyframes[np.searchsorted(expert.keyframe_steps, t)].yaw
-                current = torch.tensor([yaw_of(scene.ee_pose()[1])])
-                for sym, out in ((m, errors), (2 * m, errors_twice)):
-                    decoded = nearest_equivalent_yaw(torch.tensor([target]), current, sym)
-                    out.append(float(wrap_angle(decoded - target)))
-                scene.set_ee_target(*from_pose10(action))
-                scene.step_control()
+            _, actions, states, expert = run_expert(scene, task, seed)
+            # the next keyframe's yaw at each step, against the gripper's measured yaw there
+            targets = torch.tensor([expert.keyframes[k].yaw for k in np.searchsorted(expert.keyframe_steps,
+                                                                                    np.arange(len(actions)))])
+            current = torch.from_numpy(states[:, 4])
+            errors = wrap_angle(nearest_equivalent_yaw(targets, current, m) - targets).numpy()
+            errors_twice.append(wrap_angle(nearest_equivalent_yaw(targets, current, 2 * m) - targets).numpy())
             assert np.abs(errors).max() < 1e-6, (seed, np.degrees(np.abs(errors).max()))
         if task.places_yaw:  # object yaws drawn over the whole circle
-            assert np.abs(errors_twice).max() > 0.1
+            assert np.abs(np.concatenate(errors_twice)).max() > 0.1
     finally:
         scene.close()
 
