@@ -298,6 +298,20 @@ def _methods(rows: list[dict]) -> list[str]:
     return [m for m in METHODS if any(r["method"] == m for r in rows)]
 
 
+STAND_IN = "hep"  # the method a grid method trains as where it does not apply (method_applies)
+
+
+def _cell(agg: dict, task: str, method: str, demos: int) -> tuple[dict | None, bool]:
+    """``method``'s aggregate on ``(task, demos)`` and whether it is ``STAND_IN``'s: where the method does not apply
+    (hep_keypose_yaw on a task whose keyframes keep the start yaw) its training is hep's, so hep's rows stand in and
+    the method still gets a mean over the suite."""
+    if (task, method, demos) in agg:
+        return agg[(task, method, demos)], False
+    if not method_applies(method, task) and (task, STAND_IN, demos) in agg:
+        return agg[(task, STAND_IN, demos)], True
+    return None, False
+
+
 # Published success rates at 10 demos, beside the suite's own rows under their own protocol: DP3 (Ze et al., RSS
 # 2024), Table XVIII, Meta-World: 3 seeds, the mean of the top-5 of evaluations every 200 epochs, 200-step episodes.
 PUBLISHED = {"metaworld": {
@@ -314,8 +328,9 @@ PUBLISHED_PROTOCOL = {"metaworld": "DP3's paper (Table XVIII): 3 seeds, the mean
 
 def _success_table(rows: list[dict]) -> list[str]:
     """Markdown table: success [Wilson 95 % CI] per method x (task, demos), plus the mean over the suite's tasks per
-    demo count (only where the method has every task of the suite, so the means stay comparable), then the suite's
-    published rows (``PUBLISHED``) at their demo count."""
+    demo count (only where the method has every task of the suite, counting ``STAND_IN``'s rows where it does not
+    apply, ``_cell``: so the means stay comparable), then the suite's published rows (``PUBLISHED``) at their demo
+    count."""
     from lerobot_hep.viz.plots import aggregate_success
 
     agg = aggregate_success(rows)
@@ -329,16 +344,20 @@ def _success_table(rows: list[dict]) -> list[str]:
     for m in _methods(rows):
         cells = []
         for t, d in cols:
-            a = agg.get((t, m, d))
-            cells.append(f"{a['success']:.2f} [{a['ci_low']:.2f}, {a['ci_high']:.2f}]" if a else "–")
+            a, stand_in = _cell(agg, t, m, d)
+            cells.append((f"{a['success']:.2f} [{a['ci_low']:.2f}, {a['ci_high']:.2f}]" if a else "–")
+                         + (f" ({STAND_IN}'s)" if stand_in else ""))
         for d in demos:
-            vals = [agg[(t, m, d)]["success"] for t in tasks if (t, m, d) in agg]
+            vals = [a["success"] for t in tasks if (a := _cell(agg, t, m, d)[0])]
             cells.append(f"{sum(vals) / len(vals):.2f}" if len(vals) == len(tasks) else "–")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     for name, success in PUBLISHED.get(suite.name, {}).items():
         cells = [f"{success[t]:.2f}" if d == PUBLISHED_DEMOS and t in success else "–" for t, d in cols]
         cells += [f"{sum(success[t] for t in tasks) / len(tasks):.2f}" if d == PUBLISHED_DEMOS else "–" for d in demos]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if any(f"({STAND_IN}'s)" in line for line in lines):
+        lines += ["", f"({STAND_IN}'s): the method does not apply to that task (hep_keypose_yaw where the keyframes "
+                  f"keep the start yaw) and trains there exactly as {STAND_IN}, whose rows stand in."]
     return lines
 
 
@@ -402,8 +421,8 @@ def _tables(rows: list[dict]) -> list[tuple[str, int, list[dict]]]:
 
 def summary(rows: list[dict]) -> list[str]:
     """The README's results paragraph: one bullet per suite, budget and demo count, each method's success per task
-    and its mean where it has every task of the suite (else how many it has), then one bullet per restricted
-    placement range."""
+    (``STAND_IN``'s where it does not apply, ``_cell``) and its mean where it has every task of the suite (else how
+    many it has), then one bullet per restricted placement range."""
     from lerobot_hep.viz.plots import aggregate_success
 
     lines = []
@@ -414,13 +433,15 @@ def summary(rows: list[dict]) -> list[str]:
         for d in demos:
             parts = []
             for m in _methods(rs):
-                vals = [(t, agg[(t, m, d)]) for t in dict.fromkeys(r["task"] for r in rs) if (t, m, d) in agg]
-                if not vals:
+                cells = [(t, *_cell(agg, t, m, d)) for t in dict.fromkeys(r["task"] for r in rs)]
+                vals = [(t, a, stand_in) for t, a, stand_in in cells if a]
+                if not any(not stand_in for _, _, stand_in in vals):
                     continue
-                seeds = [a["n_rows"] for _, a in vals]
-                mean = (f" (mean {sum(a['success'] for _, a in vals) / len(vals):.2f})" if len(vals) == len(tasks)
+                seeds = [a["n_rows"] for _, a, _ in vals]
+                mean = (f" (mean {sum(a['success'] for _, a, _ in vals) / len(vals):.2f})" if len(vals) == len(tasks)
                         else f" ({len(vals)} of {len(tasks)} tasks)")
-                parts.append(f"{m} " + ", ".join(f"{t} {a['success']:.2f}" for t, a in vals) + mean
+                parts.append(f"{m} " + ", ".join(f"{t} {a['success']:.2f}" + (f" ({STAND_IN}'s)" if stand_in else "")
+                                                 for t, a, stand_in in vals) + mean
                              + (f", {max(seeds)} seeds" if max(seeds) > 1 else ""))
             lines.append(f"- {SUITES[suite].title}, {d} demo{'s' * (d != 1)}, {steps:,} steps: " + "; ".join(parts)
                          + ".")

@@ -123,6 +123,27 @@ def test_the_keypose_yaw_method_learns_each_task_s_own_symmetry(tmp_path, capsys
     assert not (tmp_path / "data").exists() and not (tmp_path / "grid.jsonl").exists()  # nothing ran
 
 
+def test_hep_s_rows_stand_in_where_the_keypose_yaw_method_does_not_apply(tmp_path):
+    """reach_target's keyframes keep the start yaw: hep_keypose_yaw trains there as hep does, so hep's row fills that
+    cell (marked) and the method gets a mean over the six tasks; a task it applies to but lacks stays missing."""
+    pytest.importorskip("mujoco")
+    hep = {t: 0.5 + 0.05 * i for i, t in enumerate(UR5E_TASKS)}
+    yaw = {t: 0.9 for t in UR5E_TASKS if t != "reach_target"}
+    rows = [row(t, "hep", 10, s) for t, s in hep.items()] + [row(t, "hep_keypose_yaw", 10, s) for t, s in yaw.items()]
+    run_grid.report(tmp_path, rows)
+    md = (tmp_path / "grid.md").read_text()
+    line = next(x for x in md.splitlines() if x.startswith("| hep_keypose_yaw |"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    reach = hep["reach_target"]
+    assert cells[1 + UR5E_TASKS.index("reach_target")] == f"{reach:.2f} [{reach - 0.1:.2f}, {reach + 0.1:.2f}] (hep's)"
+    assert cells[-1] == f"{(sum(yaw.values()) + reach) / 6:.2f}"
+    assert "(hep's): the method does not apply" in md
+    assert f"reach_target {reach:.2f} (hep's)" in run_grid.summary(rows)[0]
+    assert f"(mean {(sum(yaw.values()) + reach) / 6:.2f})" in run_grid.summary(rows)[0]
+    without_a_task = [r for r in rows if (r["task"], r["method"]) != ("pick_lift", "hep_keypose_yaw")]
+    assert "(5 of 6 tasks)" in run_grid.summary(without_a_task)[0].split("hep_keypose_yaw")[1]
+
+
 def test_only_image_policies_get_pixel_cameras_rendered_in_evaluation():
     """HEP and DP3 read the cloud: their lerobot-eval runs render no pixel camera; the diffusion baseline keeps the
     suite's (and Meta-World keeps its episode length for every method)."""
