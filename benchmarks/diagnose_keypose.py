@@ -292,14 +292,16 @@ def judge_checkpoint(args, overrides: dict) -> None:
 
 
 def training_loss(policy: HEPPolicy, batch: dict, high_only: bool) -> tuple[torch.Tensor, dict]:
-    """The loss a training step backpropagates and its logged parts: the policy's, or the high level's alone."""
+    """The loss a training step backpropagates and its logged parts: the policy's, or the high level's alone (on the
+    same augmented inputs)."""
     if not high_only:
         return policy.forward(batch)
-    index = batch["index"]
-    keyframe_action, states = policy._keyframe_table().keypose_action(index), policy.dataset_state_history(index)
-    yaw = pose10_yaw(keyframe_action) if policy.config.keypose_yaw_symmetry else None
-    loss, errors, _ = policy.model.high_level_loss(batch[OBS_POINT_CLOUD], keyframe_action[:, :3], states, yaw)
-    return loss, {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
+    cloud, states, _, keypose, yaw = policy.training_inputs(batch)
+    loss, errors, yaw_errors = policy.model.high_level_loss(cloud, keypose, states, yaw)
+    parts = {"loss_high": loss.item(), "keypose_error_m": float(errors.mean())}
+    if yaw_errors is not None:
+        parts["keypose_yaw_error_deg"] = float(torch.rad2deg(yaw_errors).mean())
+    return loss, parts
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -59,6 +59,24 @@ def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
     assert steps[0]["grad_norm/head"] > 0 and steps[0]["grad_norm/low_level"] > 0
 
 
+def test_high_only_training_learns_from_the_augmented_inputs_training_uses(dataset, tmp_path, monkeypatch):
+    """--high-only backpropagates L_high alone (the low level gets no gradient) on the inputs a policy's training
+    step uses, the preset's augmentation included, and logs the keypose yaw's error where the high level learns it."""
+    seen = []  # the clouds the high level's loss was given
+    training_inputs = diagnose.HEPPolicy.training_inputs
+    monkeypatch.setattr(diagnose.HEPPolicy, "training_inputs",
+                        lambda self, batch: seen.append((batch, training_inputs(self, batch))) or seen[-1][1])
+    out = tmp_path / "diag.jsonl"
+    diagnose.main(["--root", str(dataset), "--steps", "2", "--every", "1", "--batch-size", "4", "--no-labels",
+                   "--high-only", "--set", "num_points=128", "--set", "keypose_yaw_symmetry=4", "--out", str(out)])
+    steps = [json.loads(s) for s in out.read_text().splitlines()][1:]
+    assert [r["step"] for r in steps] == [1, 2] and "loss_low" not in steps[0]
+    assert steps[0]["grad_norm/low_level"] == 0 and steps[0]["grad_norm/unet_body"] > 0
+    assert all(0 <= r["keypose_yaw_error_deg"] <= 45 for r in steps)  # modulo a quarter turn
+    batch, (cloud, *_) = seen[0]
+    assert not torch.allclose(cloud[..., :3], batch["observation.point_cloud"][..., :3])  # the preset's yaw turn
+
+
 def save_untrained_checkpoint(dataset, path, **overrides):
     """The CPU preset (128 points, 2 sampling steps, ``overrides``) untrained, saved as lerobot-train saves a
     checkpoint (policy, pre- and postprocessor) at ``path``; returns the policy."""

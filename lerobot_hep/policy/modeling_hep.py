@@ -96,11 +96,20 @@ class HEPPolicy(PreTrainedPolicy):
         self._dataset_root, self._keyframes = Path(root), None
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        """Training loss ``L_high + L_low`` on a LeRobotDataset batch.
+        """Training loss ``L_high + L_low`` on a LeRobotDataset batch (its inputs: :meth:`training_inputs`)."""
+        cloud, states, actions, keypose, keypose_yaw = self.training_inputs(batch)
+        loss_high, loss_low, metrics = self.model.compute_loss(cloud, states, actions, keypose, keypose_yaw)
+        loss = self.config.high_level_loss_weight * loss_high + loss_low
+        return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), **metrics}
+
+    def training_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None]:
+        """What a training step learns from: ``(cloud (B, P, 6), states (B, n_state_history, D), actions (B, horizon,
+        D), keypose (B, 3), keypose_yaw (B,) or None)``, augmented where the config says so.
 
         The batch provides the current point cloud and the frames' global ``index``; the state history, the action
         targets (next ``horizon`` actions, or the segment to the next keyframe in open loop) and the keypose come
-        from the episode table (:class:`KeyframeTable`), normalized like the preprocessor normalizes the batch.
+        from the episode table (:class:`KeyframeTable`), normalized like the preprocessor normalizes the batch. The
+        keypose yaw (the next keyframe's) comes only with ``keypose_yaw_symmetry``.
         """
         if "index" not in batch:
             raise ValueError("HEP's training targets need the dataset's 'index' column in the batch")
@@ -120,10 +129,7 @@ class HEPPolicy(PreTrainedPolicy):
             cloud, (states, actions, keyframe_action), keypose = self._augment(
                 cloud, [states, actions, keyframe_action[:, None]], keypose)
             keyframe_action = keyframe_action[:, 0]
-        keypose_yaw = pose10_yaw(keyframe_action) if c.keypose_yaw_symmetry else None
-        loss_high, loss_low, metrics = self.model.compute_loss(cloud, states, actions, keypose, keypose_yaw)
-        loss = c.high_level_loss_weight * loss_high + loss_low
-        return loss, {"loss_high": loss_high.item(), "loss_low": loss_low.item(), **metrics}
+        return cloud, states, actions, keypose, pose10_yaw(keyframe_action) if c.keypose_yaw_symmetry else None
 
     def dataset_state_history(self, index: Tensor) -> Tensor:
         """``(B, n_state_history, D)`` normalized states up to the training dataset's frames ``index`` (the first state
