@@ -129,7 +129,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     keypose_ensemble: int = 1  # planning only: placements of the scene t_high is pooled over (1: off; 8 or 16)
     keypose_yaw_symmetry: int = 0  # m > 0: the high level also learns the keypose yaw mod 360/m deg (keypose_yaw.py)
     keypose_yaw_loss_weight: float = 1.0  # weight of that yaw's loss (1 - cos(m (phi - psi))) beside L_high
-    keypose_yaw_column: bool = False  # read that yaw off the keypose's whole vertical column (its summed vectors)
 
     # --- Low level: Frame Transfer -> local stacked voxels -> equivariant diffusion ---------------------------------
     local_window: float = 0.3  # edge (metres) of the cube around t_high the low level sees

@@ -71,13 +71,9 @@ def _refuse_ordinary_vector_heads(module, state_dict, prefix, *_) -> None:
             "environment with lerobot_policy_hep==0.3.0")
 
 
-def vectors_at(vectors: Tensor, index: Tensor, column: bool = False) -> Tensor:
-    """``(B, G, G, G, 2)`` vector grid, ``(B, 3)`` long voxel indices -> the ``(B, 2)`` vectors there; ``column``: the
-    sum over the indexed voxel's whole vertical column instead (``keypose_yaw_column``: a keypose above an object,
-    a pre-grasp or a place, reads the yaw of what lies under it; a sum over z commutes with turns about z)."""
+def vectors_at(vectors: Tensor, index: Tensor) -> Tensor:
+    """``(B, G, G, G, 2)`` vector grid, ``(B, 3)`` long voxel indices -> the ``(B, 2)`` vectors there."""
     b = torch.arange(vectors.shape[0], device=vectors.device)
-    if column:
-        return vectors[b, index[:, 0], index[:, 1]].sum(dim=1)
     return vectors[b, index[:, 0], index[:, 1], index[:, 2]]
 
 

@@ -510,7 +510,7 @@ class HEPModel(nn.Module):
                              "high level needs the state history")
         index = voxel_index(keypose, self.workspace_min, self.workspace_max, self.config.grid_size)
         m = self.config.keypose_yaw_symmetry
-        phi = vector_yaw(vectors_at(vectors, index, self.config.keypose_yaw_column), m)
+        phi = vector_yaw(vectors_at(vectors, index), m)
         return nearest_equivalent_yaw(phi, pose10_yaw(states[:, -1]).to(phi), m)
 
     # --- low level -----------------------------------------------------------------------------------------------
@@ -581,8 +581,7 @@ class HEPModel(nn.Module):
         if keypose_yaw is None:
             raise ValueError("keypose_yaw_symmetry: the high level's loss needs the demonstrated keypose yaw")
         index = voxel_index(keypose, self.workspace_min, self.workspace_max, c.grid_size)
-        yaw_loss, yaw_errors = keypose_yaw_loss(vectors_at(vectors, index, c.keypose_yaw_column), keypose_yaw,
-                                                c.keypose_yaw_symmetry)
+        yaw_loss, yaw_errors = keypose_yaw_loss(vectors_at(vectors, index), keypose_yaw, c.keypose_yaw_symmetry)
         return loss + c.keypose_yaw_loss_weight * yaw_loss, errors, yaw_errors
 
     def keypose_target(self, keypose: Tensor) -> Tensor:
