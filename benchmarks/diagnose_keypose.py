@@ -14,6 +14,11 @@ autocast where the preset's ``use_amp`` is on: ``--set use_amp=false`` trains fl
 * ``grad_norm/<module>``: gradient norms before clipping for the stacked voxels, the U-Net body, its head and the
   low level, and ``grad_norm/total``.
 
+``--high-only`` backpropagates ``L_high`` alone, on the inputs a training step uses (``HEPPolicy.training_inputs``:
+the preset's augmentation included); with ``--set keypose_yaw_symmetry=m`` the rows also carry
+``keypose_yaw_error_deg``, the yaw head's mean error at the demonstrated keypose's voxel (training batch, degrees
+modulo ``360 / m``).
+
 Before training it prints (and writes as the first row) the label statistics of the dataset: how many keypose
 labels fall outside the workspace box (clamped onto the grid border), and how often two frames of one episode with
 near-identical clouds (occupancy IoU >= ``--iou``, on the high-level grid) carry next-keyframe labels further than
