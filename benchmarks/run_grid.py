@@ -435,7 +435,7 @@ def summary(rows: list[dict]) -> list[str]:
             for m in _methods(rs):
                 cells = [(t, *_cell(agg, t, m, d)) for t in dict.fromkeys(r["task"] for r in rs)]
                 vals = [(t, a, stand_in) for t, a, stand_in in cells if a]
-                if not any(not stand_in for _, _, stand_in in vals):
+                if all(stand_in for _, _, stand_in in vals):  # no row of its own (or none at all)
                     continue
                 seeds = [a["n_rows"] for _, a, _ in vals]
                 mean = (f" (mean {sum(a['success'] for _, a, _ in vals) / len(vals):.2f})" if len(vals) == len(tasks)
