@@ -437,7 +437,7 @@ def summary(rows: list[dict]) -> list[str]:
                 vals = [(t, a, stand_in) for t, a, stand_in in cells if a]
                 if all(stand_in for _, _, stand_in in vals):  # no row of its own (or none at all)
                     continue
-                seeds = [a["n_rows"] for _, a, _ in vals]
+                seeds = [a["n_rows"] for _, a, stand_in in vals if not stand_in]
                 mean = (f" (mean {sum(a['success'] for _, a, _ in vals) / len(vals):.2f})" if len(vals) == len(tasks)
                         else f" ({len(vals)} of {len(tasks)} tasks)")
                 parts.append(f"{m} " + ", ".join(f"{t} {a['success']:.2f}" + (f" ({STAND_IN}'s)" if stand_in else "")

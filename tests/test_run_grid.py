@@ -140,6 +140,8 @@ def test_hep_s_rows_stand_in_where_the_keypose_yaw_method_does_not_apply(tmp_pat
     assert "(hep's): the method does not apply" in md
     assert f"reach_target {reach:.2f} (hep's)" in run_grid.summary(rows)[0]
     assert f"(mean {(sum(yaw.values()) + reach) / 6:.2f})" in run_grid.summary(rows)[0]
+    two_hep_seeds = rows + [row("reach_target", "hep", 10, reach, seed=1)]
+    assert ", 2 seeds" not in run_grid.summary(two_hep_seeds)[0].split("hep_keypose_yaw")[1]  # hep's seeds, not its
     without_a_task = [r for r in rows if (r["task"], r["method"]) != ("pick_lift", "hep_keypose_yaw")]
     assert "(5 of 6 tasks)" in run_grid.summary(without_a_task)[0].split("hep_keypose_yaw")[1]
 
