@@ -62,7 +62,7 @@ def test_training_rows_carry_every_diagnostic(dataset, tmp_path):
 def test_high_only_training_learns_from_the_augmented_inputs_training_uses(dataset, tmp_path, monkeypatch):
     """--high-only backpropagates L_high alone (the low level gets no gradient) on the inputs a policy's training
     step uses, the preset's augmentation included, and logs the keypose yaw's error where the high level learns it."""
-    seen = []  # the clouds the high level's loss was given
+    seen = []  # (batch, training_inputs(batch)) of each step
     training_inputs = diagnose.HEPPolicy.training_inputs
     monkeypatch.setattr(diagnose.HEPPolicy, "training_inputs",
                         lambda self, batch: seen.append((batch, training_inputs(self, batch))) or seen[-1][1])
