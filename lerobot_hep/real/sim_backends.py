@@ -289,6 +289,9 @@ class SimRGBDCamera(ConnectionFlag, RGBDCameraBackend):
         self.world.scene.model.camera(self.name)  # KeyError early for a wrong camera name
         self._generator = torch.Generator().manual_seed(self._seed)
         super().connect()
+        # as a RealSense's connect waits for its first frameset: the first render (the renderer's set-up) happens
+        # here, not inside the first recorded episode's clock
+        self.read()
 
     @property
     def intrinsics(self) -> np.ndarray:
