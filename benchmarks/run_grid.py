@@ -341,10 +341,12 @@ def _success_table(rows: list[dict]) -> list[str]:
         cols += [(t, PUBLISHED_DEMOS) for t in tasks if (t, PUBLISHED_DEMOS) not in cols]
     lines = ["| method | " + " | ".join(f"{t} @{d}" for t, d in cols) + " | " +
              " | ".join(f"mean @{d}" for d in demos) + " |", "|---" * (1 + len(cols) + len(demos)) + "|"]
+    stood_in = False
     for m in _methods(rows):
         cells = []
         for t, d in cols:
             a, stand_in = _cell(agg, t, m, d)
+            stood_in |= stand_in
             cells.append((f"{a['success']:.2f} [{a['ci_low']:.2f}, {a['ci_high']:.2f}]" if a else "–")
                          + (f" ({STAND_IN}'s)" if stand_in else ""))
         for d in demos:
@@ -355,7 +357,7 @@ def _success_table(rows: list[dict]) -> list[str]:
         cells = [f"{success[t]:.2f}" if d == PUBLISHED_DEMOS and t in success else "–" for t, d in cols]
         cells += [f"{sum(success[t] for t in tasks) / len(tasks):.2f}" if d == PUBLISHED_DEMOS else "–" for d in demos]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    if any(f"({STAND_IN}'s)" in line for line in lines):
+    if stood_in:
         lines += ["", f"({STAND_IN}'s): the method does not apply to that task (hep_keypose_yaw where the keyframes "
                   f"keep the start yaw) and trains there exactly as {STAND_IN}, whose rows stand in."]
     return lines

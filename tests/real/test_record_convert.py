@@ -10,6 +10,7 @@ import pytest
 import torch
 
 SMALL_IMAGES = {"sim_image_height": 48, "sim_image_width": 64}
+SMALL_IMAGE_FLAGS = [f"--robot.{k}={v}" for k, v in SMALL_IMAGES.items()]  # the same, as lerobot-record flags
 LAUNCH = [sys.executable, "-m", "lerobot_hep.real.record"]  # lerobot-record as docs/hardware.md runs it
 # what the recorder gets of the environment; its thread count follows the suite's (scripts/test.sh)
 SUBPROCESS_ENV = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl",
@@ -18,7 +19,7 @@ SUBPROCESS_ENV = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "HF
 
 def record(root, *extra, episodes=2, episode_time_s=1.2, timeout=180):
     args = ["--robot.type=ur5e", "--robot.backend=sim", f"--robot.calibration_dir={root.parent / 'cal'}",
-            "--robot.sim_image_height=48", "--robot.sim_image_width=64",
+            *SMALL_IMAGE_FLAGS,
             "--teleop.type=spacemouse", "--teleop.backend=sim", f"--teleop.calibration_dir={root.parent / 'cal'}",
             "--dataset.repo_id=local/ur5e_sim", f"--dataset.root={root}", "--dataset.fps=10",
             f"--dataset.num_episodes={episodes}", f"--dataset.episode_time_s={episode_time_s}",
@@ -187,7 +188,7 @@ def test_convert_to_point_clouds_matches_the_sim(recorded, tmp_path):
     from lerobot_hep.real.to_point_cloud import main as convert_main
     from lerobot_hep.real.ur5e import UR5e
 
-    robot = UR5e(UR5eConfig(backend="sim", calibration_dir=tmp_path, sim_image_height=48, sim_image_width=64))
+    robot = UR5e(UR5eConfig(backend="sim", calibration_dir=tmp_path, **SMALL_IMAGES))
     with robot:  # same scene, same seed: the first recorded frame is this reset state
         save_calibration(ground_truth_calibration(robot.cameras), tmp_path / "calib.json")
         ref = torch.as_tensor(robot.world.scene.point_cloud(2048, torch.Generator().manual_seed(0)))
@@ -253,7 +254,7 @@ def test_train_two_steps_and_roll_out(recorded, tmp_path):
     from lerobot_hep.real.ur5e import UR5e
     from tests.policy.test_policy import SMALL
 
-    robot = UR5e(UR5eConfig(backend="sim", calibration_dir=tmp_path, sim_image_height=48, sim_image_width=64))
+    robot = UR5e(UR5eConfig(backend="sim", calibration_dir=tmp_path, **SMALL_IMAGES))
     with robot:
         calib = ground_truth_calibration(robot.cameras)
     n = SMALL["num_points"]
@@ -271,8 +272,8 @@ def test_train_two_steps_and_roll_out(recorded, tmp_path):
     ckpt = tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"
     roll = subprocess.run([sys.executable, "-m", "lerobot_hep.real.rollout", "--strategy.type=base",
                            f"--policy.path={ckpt}", "--robot.type=ur5e", "--robot.backend=sim",
-                           f"--robot.calibration_dir={tmp_path / 'cal'}", "--robot.sim_image_height=48",
-                           "--robot.sim_image_width=64", f"--robot.point_cloud_points={n}", "--task=sweep",
+                           f"--robot.calibration_dir={tmp_path / 'cal'}", *SMALL_IMAGE_FLAGS,
+                           f"--robot.point_cloud_points={n}", "--task=sweep",
                            "--duration=8", "--fps=10", "--device=cpu"],
                           capture_output=True, text=True, env=env, timeout=300)
     assert roll.returncode == 0, roll.stderr[-3000:]
