@@ -27,6 +27,7 @@ from ..version import __version__
 from .augmentation import random_scene_transforms, transform_scene
 from .configuration_hep import HEPConfig
 from .denoiser import EquivariantConditionalUnet1D
+from .filter_bases import BASIS_BUFFER, keep_own_bases_if_the_checkpoint_has_none, own_filter_bases
 from .frame_transfer import frame_transfer, inverse_frame_transfer
 from .geometry import pose10_yaw
 from .keyframes import KeyframeTable
@@ -288,11 +289,12 @@ def make_noise_scheduler(config: HEPConfig) -> DDPMScheduler | DDIMScheduler:
     )
 
 
-# Buffers that hold learned state; escnn's other buffers (sampled filter bases, index maps, change-of-basis
-# matrices, and the filters it expands in eval mode) are rebuilt from the architecture. A checkpoint also keeps the
-# yaw head's ``frequency``, which marks that head's version (keypose_yaw.py).
+# Buffers that hold learned state. A checkpoint also keeps escnn's sampled filter bases, which a machine's escnn may
+# build differently (filter_bases.py), and the yaw head's ``frequency``, which marks that head's version
+# (keypose_yaw.py); escnn's other buffers (index maps, bias expansions, the filters it expands in eval mode) are
+# rebuilt from the architecture.
 _LEARNED_BUFFERS = ("running_mean", "running_var", "num_batches_tracked")
-_SAVED_BUFFERS = (*_LEARNED_BUFFERS, "keypose_yaw_head.frequency")
+_SAVED_BUFFERS = (*_LEARNED_BUFFERS, BASIS_BUFFER, "keypose_yaw_head.frequency")
 
 
 def _refuse_version_0_1_checkpoints(module, state_dict, prefix, *_) -> None:
@@ -341,8 +343,9 @@ class WeightEMA(nn.Module):
 class HEPModel(nn.Module):
     """The two agents. All positions are metres in the robot-base frame unless a docstring says otherwise.
 
-    Checkpoints hold parameters and normalisation statistics only, identical in train and eval mode; loading
-    weights while in eval mode re-expands escnn's cached filters (docs/design.md, "escnn's eval-mode filter cache").
+    Checkpoints hold parameters, normalisation statistics and escnn's filter bases, identical in train and eval
+    mode; loading weights while in eval mode re-expands escnn's cached filters (docs/design.md, "escnn's eval-mode
+    filter cache").
     """
 
     def __init__(self, config: HEPConfig):
@@ -390,9 +393,10 @@ class HEPModel(nn.Module):
             n_groups=config.n_groups,
         )
         self.noise_scheduler = make_noise_scheduler(config)
-        use_identity_hashing(self)
-        self._persist_learned_buffers_only()
+        own_filter_bases(use_identity_hashing(self))
+        self._persist_saved_buffers_only()
         self.register_load_state_dict_pre_hook(_refuse_version_0_1_checkpoints)
+        self.register_load_state_dict_pre_hook(keep_own_bases_if_the_checkpoint_has_none)
         self.register_load_state_dict_post_hook(lambda module, _keys: module._refresh_cached_filters())
 
     @property
@@ -413,13 +417,15 @@ class HEPModel(nn.Module):
 
     def train(self, mode: bool = True) -> HEPModel:
         super().train(mode)  # escnn (re)builds its eval-mode filter buffers here
-        self._persist_learned_buffers_only()
+        self._persist_saved_buffers_only()
         return self
 
-    def _persist_learned_buffers_only(self) -> None:
+    def _persist_saved_buffers_only(self) -> None:
         for prefix, module in self.named_modules():
             for name in module._buffers:
-                if not f"{prefix}.{name}".endswith(_SAVED_BUFFERS):
+                if f"{prefix}.{name}".endswith(_SAVED_BUFFERS):
+                    module._non_persistent_buffers_set.discard(name)
+                else:
                     module._non_persistent_buffers_set.add(name)
 
     def _refresh_cached_filters(self) -> None:

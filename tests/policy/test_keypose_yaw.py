@@ -154,10 +154,12 @@ def bar_scenes(batch, gen):
 
 
 def test_the_high_level_learns_a_yaw_set_by_the_scene():
-    """50 steps on bars at random yaws: the yaw head's error at the keypose on 32 other bars drops from chance
-    (45 degrees modulo a half turn) to under a quarter of it (3.3 degrees after 50 steps, 1.7 after 80). A bar turned
-    by a half turn is the same bar: lerobot-hep 0.3's head, an ordinary vector at the yaw, got to 20.8 and 10.9
-    degrees, and fails this bound."""
+    """50 steps on bars at random yaws: the yaw head's error at the keypose on 32 other bars drops under a quarter of
+    chance (45 degrees modulo a half turn): 3.3 degrees after 50 steps (1.7 after 80), and 2.8-6.2 with four other
+    bases of escnn's kernel spaces. A bar turned by a half turn is the same bar: lerobot-hep 0.3's head, an ordinary
+    vector at the yaw, got to 20.8 and 10.9 degrees, and fails this bound. The untrained head's error is no bound's
+    business: an equivariant head is off by one fixed turn, which the initial weights and escnn's basis set (39.5
+    degrees here, 22-64 with other bases)."""
     torch.manual_seed(0)
     model = HEPModel(make_config(keypose_yaw_symmetry=2))
     _, states = block_scenes(seeds=(0,))
@@ -181,8 +183,7 @@ def test_the_high_level_learns_a_yaw_set_by_the_scene():
         loss.backward()
         optimizer.step()
     after = error_deg()
-    assert 35 < before < 55, before
-    assert after < 0.25 * before, (before, after)
+    assert after < 45 / 4, (before, after)
 
 
 def test_policy_training_logs_the_yaw_and_trains_its_head(tmp_path):
