@@ -113,9 +113,17 @@ def keypose_yaw_symmetry(task: str) -> int:
     return TASKS[task].keypose_yaw_symmetry if task in TASKS else 0
 
 
+# The keyframe-yaw symmetries whose yaw the CPU preset's high level learns: a direction across the scene
+# (slide_block's push, open_drawer's pull; m = 2). The sides of a 4.5 cm cube or button (m = 4) stay at chance in
+# training (stack_blocks: benchmarks/results/diagnose/README.md, "The cubes' yaw"), so there hep_keypose_yaw leaves
+# its yaw head off, as the README advises, and trains as hep.
+YAW_HEAD_SYMMETRIES = (2,)
+
+
 def method_applies(method: str, task: str) -> bool:
-    """Whether a grid method has a row on ``task`` (hep_keypose_yaw only where the keyframes have a yaw to learn)."""
-    return method != "hep_keypose_yaw" or keypose_yaw_symmetry(task) > 0
+    """Whether a grid method has a row of its own on ``task`` (hep_keypose_yaw only where the keyframe yaw is one
+    the CPU preset learns, ``YAW_HEAD_SYMMETRIES``)."""
+    return method != "hep_keypose_yaw" or keypose_yaw_symmetry(task) in YAW_HEAD_SYMMETRIES
 
 
 def method_args(method: str, preset: Path, task: str) -> list[str]:
@@ -127,7 +135,8 @@ def method_args(method: str, preset: Path, task: str) -> list[str]:
         return [*DP3, *(f"--policy.{k}=[{','.join(map(str, box[k]))}]" for k in ("workspace_min", "workspace_max")
                         if k in box)]
     if not method_applies(method, task):
-        raise ValueError(f"{method}: task {task!r} has no keyframe yaw to learn (Task.keypose_yaw_symmetry is 0)")
+        raise ValueError(f"{method}: not run on {task!r}, whose keyframe yaw symmetry {keypose_yaw_symmetry(task)} is "
+                         f"not one the CPU preset learns ({YAW_HEAD_SYMMETRIES}): there it trains as {STAND_IN}")
     per_task = [f"--policy.keypose_yaw_symmetry={keypose_yaw_symmetry(task)}"] if method == "hep_keypose_yaw" else []
     return [f"--config_path={preset}", *HEP_METHODS[method], *per_task]
 
@@ -303,13 +312,12 @@ STAND_IN = "hep"  # the method a grid method trains as where it does not apply (
 
 def _cell(agg: dict, task: str, method: str, demos: int) -> tuple[dict | None, bool]:
     """``method``'s aggregate on ``(task, demos)`` and whether it is ``STAND_IN``'s: where the method does not apply
-    (hep_keypose_yaw on a task whose keyframes keep the start yaw) its training is hep's, so hep's rows stand in and
-    the method still gets a mean over the suite."""
-    if (task, method, demos) in agg:
-        return agg[(task, method, demos)], False
-    if not method_applies(method, task) and (task, STAND_IN, demos) in agg:
-        return agg[(task, STAND_IN, demos)], True
-    return None, False
+    (``method_applies``) its training is hep's, so hep's rows stand in, also over rows of its own run before the rule
+    (the table names those), and the method still gets a mean over the suite."""
+    if not method_applies(method, task):
+        stand_in = agg.get((task, STAND_IN, demos))
+        return stand_in, stand_in is not None
+    return agg.get((task, method, demos)), False
 
 
 # Published success rates at 10 demos, beside the suite's own rows under their own protocol: DP3 (Ze et al., RSS
@@ -341,12 +349,15 @@ def _success_table(rows: list[dict]) -> list[str]:
         cols += [(t, PUBLISHED_DEMOS) for t in tasks if (t, PUBLISHED_DEMOS) not in cols]
     lines = ["| method | " + " | ".join(f"{t} @{d}" for t, d in cols) + " | " +
              " | ".join(f"mean @{d}" for d in demos) + " |", "|---" * (1 + len(cols) + len(demos)) + "|"]
-    stood_in = False
+    stood_in, not_counted = False, []
     for m in _methods(rows):
         cells = []
         for t, d in cols:
             a, stand_in = _cell(agg, t, m, d)
             stood_in |= stand_in
+            if stand_in and (own := agg.get((t, m, d))):
+                n = own["n_rows"]
+                not_counted.append(f"{m} on {t} @{d}: {own['success']:.2f}, {n} seed{'s' * (n > 1)}")
             cells.append((f"{a['success']:.2f} [{a['ci_low']:.2f}, {a['ci_high']:.2f}]" if a else "–")
                          + (f" ({STAND_IN}'s)" if stand_in else ""))
         for d in demos:
@@ -358,8 +369,12 @@ def _success_table(rows: list[dict]) -> list[str]:
         cells += [f"{sum(success[t] for t in tasks) / len(tasks):.2f}" if d == PUBLISHED_DEMOS else "–" for d in demos]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if stood_in:
-        lines += ["", f"({STAND_IN}'s): the method does not apply to that task (hep_keypose_yaw where the keyframes "
-                  f"keep the start yaw) and trains there exactly as {STAND_IN}, whose rows stand in."]
+        lines += ["", f"({STAND_IN}'s): the method does not apply to that task and trains there exactly as {STAND_IN}, "
+                  f"whose rows stand in: hep_keypose_yaw turns its yaw head on where the keyframe yaw is a direction "
+                  f"across the scene (symmetry {', '.join(map(str, YAW_HEAD_SYMMETRIES))}); a cube's or button's "
+                  f"sides (4) stay at chance in training at the CPU preset, and reach_target's keyframes keep the "
+                  f"start yaw." + (f" Not counted, run before this rule: {'; '.join(not_counted)}." if not_counted
+                                   else "")]
     return lines
 
 
@@ -565,7 +580,7 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"{tag}: already in {grid.name}, skipped", flush=True)
                 continue
             if not method_applies(m, t):
-                print(f"{tag}: the task has no keyframe yaw to learn, skipped", flush=True)
+                print(f"{tag}: the method does not apply to the task (method_applies), skipped", flush=True)
                 continue
             row = run_row(out, t, d, m, s, args.steps, args.eval_episodes, args.object_yaw_range,
                           args.spawn_region, tree, rev)

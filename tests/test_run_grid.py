@@ -104,45 +104,54 @@ def test_dp3_rows_crop_to_the_suite_box():
                                                                           "--policy.use_frame_transfer=false"]
 
 
-def test_the_keypose_yaw_method_learns_each_task_s_own_symmetry(tmp_path, capsys):
-    """hep_keypose_yaw trains at the task's keyframe symmetry (4 for the cube tasks, 2 for the two-finger ones);
-    tasks with no keyframe yaw get no such row: the grid skips them and names why, a direct call refuses."""
+def test_the_keypose_yaw_method_runs_where_its_yaw_is_a_direction_across_the_scene(tmp_path, capsys):
+    """hep_keypose_yaw trains at the task's keyframe symmetry where it is 2 (slide_block's push, open_drawer's pull);
+    the cube and button tasks (4) and tasks with no keyframe yaw get no such row: the grid skips them and names why,
+    a direct call refuses."""
     from lerobot_hep.presets import preset_path
 
     pytest.importorskip("mujoco")
     preset = preset_path(run_grid.SUITES["sim"].preset)
-    for task, m in (("stack_blocks", 4), ("pick_lift", 4), ("slide_block", 2), ("open_drawer", 2)):
+    for task in ("slide_block", "open_drawer"):
         assert run_grid.method_args("hep_keypose_yaw", preset, task) == [
-            f"--config_path={preset}", "--policy.keypose_yaw_loss_weight=0.2", f"--policy.keypose_yaw_symmetry={m}"]
-    with pytest.raises(ValueError, match="task 'reach_target' has no keyframe yaw"):
-        run_grid.method_args("hep_keypose_yaw", preset, "reach_target")
-    run_grid.main(["--tasks", "reach_target,push-v3", "--methods", "hep_keypose_yaw", "--demos", "10",
+            f"--config_path={preset}", "--policy.keypose_yaw_loss_weight=0.2", "--policy.keypose_yaw_symmetry=2"]
+    for task, m in (("stack_blocks", 4), ("pick_lift", 4), ("reach_target", 0)):
+        with pytest.raises(ValueError, match=f"not run on '{task}', whose keyframe yaw symmetry {m} is not one"):
+            run_grid.method_args("hep_keypose_yaw", preset, task)
+    run_grid.main(["--tasks", "reach_target,stack_blocks,push-v3", "--methods", "hep_keypose_yaw", "--demos", "10",
                    "--out", str(tmp_path)])
     printed = capsys.readouterr().out
-    assert printed.count("no keyframe yaw to learn, skipped") == 2, printed
+    assert printed.count("the method does not apply to the task (method_applies), skipped") == 3, printed
     assert not (tmp_path / "data").exists() and not (tmp_path / "grid.jsonl").exists()  # nothing ran
 
 
 def test_hep_s_rows_stand_in_where_the_keypose_yaw_method_does_not_apply(tmp_path):
-    """reach_target's keyframes keep the start yaw: hep_keypose_yaw trains there as hep does, so hep's row fills that
-    cell (marked) and the method gets a mean over the six tasks; a task it applies to but lacks stays missing."""
+    """hep_keypose_yaw turns its yaw head on where the keyframe yaw is a direction across the scene (m = 2); on the
+    cube and button tasks (m = 4) and reach_target (no yaw) it trains as hep, so hep's row fills that cell (marked),
+    also over a row of its own from before the rule (named, not counted), and the method gets a mean over the six
+    tasks; a task it applies to but lacks stays missing."""
     pytest.importorskip("mujoco")
     hep = {t: 0.5 + 0.05 * i for i, t in enumerate(UR5E_TASKS)}
-    yaw = {t: 0.9 for t in UR5E_TASKS if t != "reach_target"}
-    rows = [row(t, "hep", 10, s) for t, s in hep.items()] + [row(t, "hep_keypose_yaw", 10, s) for t, s in yaw.items()]
+    applies = [t for t in UR5E_TASKS if run_grid.keypose_yaw_symmetry(t) == 2]
+    assert sorted(applies) == ["open_drawer", "slide_block"]
+    yaw = {t: 0.9 for t in applies}
+    rows = ([row(t, "hep", 10, s) for t, s in hep.items()] + [row(t, "hep_keypose_yaw", 10, s) for t, s in yaw.items()]
+            + [row("stack_blocks", "hep_keypose_yaw", 10, 0.1)])  # run before the rule
     run_grid.report(tmp_path, rows)
     md = (tmp_path / "grid.md").read_text()
     line = next(x for x in md.splitlines() if x.startswith("| hep_keypose_yaw |"))
     cells = [c.strip() for c in line.strip("|").split("|")]
-    reach = hep["reach_target"]
-    assert cells[1 + UR5E_TASKS.index("reach_target")] == f"{reach:.2f} [{reach - 0.1:.2f}, {reach + 0.1:.2f}] (hep's)"
-    assert cells[-1] == f"{(sum(yaw.values()) + reach) / 6:.2f}"
+    for t in ("reach_target", "stack_blocks"):
+        assert cells[1 + UR5E_TASKS.index(t)] == f"{hep[t]:.2f} [{hep[t] - 0.1:.2f}, {hep[t] + 0.1:.2f}] (hep's)"
+    mean = (sum(yaw.values()) + sum(v for t, v in hep.items() if t not in yaw)) / 6
+    assert cells[-1] == f"{mean:.2f}"
     assert "(hep's): the method does not apply" in md
-    assert f"reach_target {reach:.2f} (hep's)" in run_grid.summary(rows)[0]
-    assert f"(mean {(sum(yaw.values()) + reach) / 6:.2f})" in run_grid.summary(rows)[0]
-    two_hep_seeds = rows + [row("reach_target", "hep", 10, reach, seed=1)]
+    assert "Not counted, run before this rule: hep_keypose_yaw on stack_blocks @10: 0.10, 1 seed." in md
+    text = run_grid.summary(rows)[0]
+    assert f"reach_target {hep['reach_target']:.2f} (hep's)" in text and f"(mean {mean:.2f})" in text
+    two_hep_seeds = rows + [row("reach_target", "hep", 10, hep["reach_target"], seed=1)]
     assert ", 2 seeds" not in run_grid.summary(two_hep_seeds)[0].split("hep_keypose_yaw")[1]  # hep's seeds, not its
-    without_a_task = [r for r in rows if (r["task"], r["method"]) != ("pick_lift", "hep_keypose_yaw")]
+    without_a_task = [r for r in rows if (r["task"], r["method"]) != ("slide_block", "hep_keypose_yaw")]
     assert "(5 of 6 tasks)" in run_grid.summary(without_a_task)[0].split("hep_keypose_yaw")[1]
 
 
