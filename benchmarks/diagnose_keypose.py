@@ -39,10 +39,10 @@ error (median over frames, degrees modulo the gripper's half turn; also by the l
 keyframes, ``"0"``: the first; and at each episode's first frame the last executed action's, the turn a rollout
 makes from its still start, against that of holding the start's rotation), sampled from the predicted keypose and
 from the demonstrated one (``--first-frames K``: on each episode's first K frames alone); with
-``keypose_yaw_symmetry`` also the planned keypose yaw's error against the next keyframe's (median, degrees modulo a
-half turn; ``keypose_yaw_error_deg``, and ``..._at_episode_start``); ``--set`` then overrides the
-sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or how the keypose is planned
-(``--set keypose_ensemble=16``).
+``keypose_yaw_symmetry`` ``m`` also the planned keypose yaw's error against the next keyframe's (median, degrees
+modulo ``360 / m``, the turn that gives the same grasp; ``keypose_yaw_error_deg``, and ``..._at_episode_start``);
+``--set`` then overrides the sampler (``--set noise_scheduler_type='"DDPM"' --set num_inference_steps=100``) or
+how the keypose is planned (``--set keypose_ensemble=16``).
 """
 
 from __future__ import annotations
@@ -193,7 +193,7 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         predicted.append(plan.keypose)
         if plan.yaw is not None:
             yaw_error = plan.yaw - pose10_yaw(table.keypose_action(index))
-            keypose_yaw_err.append(torch.rad2deg(wrap_angle(yaw_error, math.pi)).abs())
+            keypose_yaw_err.append(torch.rad2deg(wrap_angle(yaw_error, 2 * math.pi / c.keypose_yaw_symmetry)).abs())
         held_yaw_err.append(yaw_difference(states[:, -1:].expand_as(demonstrated), demonstrated).abs())
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):

@@ -136,8 +136,8 @@ def test_checkpoint_mode_judges_the_keypose_yaw_where_the_high_level_learns_it(d
     diagnose.main(["--root", str(dataset), "--checkpoint", str(tmp_path / "ckpt"), "--batch-size", "30",
                    "--first-frames", "3", "--out", str(out)])
     row = json.loads(out.read_text())
-    # the synthetic demos grasp at the block's yaw; an untrained head's candidate is within a half turn of it
-    assert 0 < row["keypose_yaw_error_deg"] <= 90 and 0 < row["keypose_yaw_error_deg_at_episode_start"] <= 90
+    # the synthetic demos grasp at the block's yaw, judged modulo a quarter turn (the cube's symmetry)
+    assert 0 < row["keypose_yaw_error_deg"] <= 45 and 0 < row["keypose_yaw_error_deg_at_episode_start"] <= 45
 
 
 def test_yaw_difference_is_taken_modulo_a_half_turn():
