@@ -32,10 +32,12 @@ def own_filter_bases(model: nn.Module) -> nn.Module:
     for module in list(model.modules()):
         for name, child in module._modules.items():
             if isinstance(child, SingleBlockBasisExpansion):
-                if id(child) not in copies:  # the analytic basis is kept by reference: escnn's groups cannot be copied
+                if id(child) not in copies:
+                    # the analytic basis is kept by reference (escnn's groups cannot be copied); the sampled one is
+                    # made contiguous, as safetensors stores no views (escnn's is a permuted one)
                     own = copy.deepcopy(child, memo={id(child.basis): child.basis})
-                    own.sampled_basis = own.sampled_basis.contiguous()  # escnn's is a permuted view; safetensors
-                    copies[id(child)] = own  # stores contiguous tensors only
+                    own.sampled_basis = own.sampled_basis.contiguous()
+                    copies[id(child)] = own
                 module._modules[name] = copies[id(child)]
     return model
 
