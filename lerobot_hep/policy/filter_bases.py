@@ -52,7 +52,7 @@ def keep_own_bases_if_the_checkpoint_has_none(module: nn.Module, state_dict: dic
         return
     logging.getLogger(__name__).warning(
         "this HEP checkpoint holds no escnn filter bases (written by lerobot-hep 0.4 or earlier): using the ones escnn "
-        "built here, which give the writer's actions only if this machine's escnn cache picked the same bases; load "
-        "and save it again with lerobot-hep >= 0.5 on the machine that trained it to keep them"
+        "built here, which give the writer's actions only if this machine's escnn cache picked the same bases; on the "
+        "machine that trained it, python -m lerobot_hep.policy.migrate_checkpoint <pretrained_model> writes them in"
     )
     state_dict.update(own)

@@ -7,7 +7,11 @@ and ``lerobot-train --policy.path`` with draccus' "The fields ... are not valid 
 checkpoint's ``config.json`` (and a ``train_config.json`` beside it, for ``lerobot-train --resume``) without the
 removed fields that were off, which changed nothing the checkpoint learned or planned. A field that was on shaped
 the weights or the plans, and no later code reproduces them: the checkpoint is then left untouched and the error
-names the commit whose code runs it (``benchmarks/learning_curve.py --rev``). Idempotent.
+names the commit whose code runs it (``benchmarks/learning_curve.py --rev``).
+
+A ``model.safetensors`` of lerobot-hep 0.4 or earlier holds no escnn filter bases (``filter_bases.py``); it is
+rewritten with the bases escnn builds on this machine. Run it on the machine that trained the checkpoint: there they
+are the bases it was trained with, and from then on the checkpoint plans the same wherever it is loaded. Idempotent.
 """
 
 from __future__ import annotations
@@ -64,6 +68,25 @@ def migrate_checkpoint(pretrained_model: str | Path) -> list[str]:
     return rewritten[path][1]
 
 
+def add_filter_bases(pretrained_model: str | Path) -> bool:
+    """Rewrite ``pretrained_model/model.safetensors`` with this machine's escnn filter bases where it holds none
+    (module doc); returns whether it did. A config-only directory has nothing to rewrite."""
+    from safetensors import safe_open
+    from safetensors.torch import save_model
+
+    from .filter_bases import BASIS_BUFFER
+    from .modeling_hep import HEPPolicy
+
+    weights = Path(pretrained_model) / "model.safetensors"
+    if not weights.is_file():
+        return False
+    with safe_open(weights, "pt") as f:
+        if any(key.endswith(BASIS_BUFFER) for key in f.keys()):
+            return False
+    save_model(HEPPolicy.from_pretrained(pretrained_model), str(weights))  # LeRobot's own writer
+    return True
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("pretrained_model", type=Path, nargs="+", help="a checkpoint's pretrained_model directory")
@@ -73,7 +96,10 @@ def main(argv: list[str] | None = None) -> None:
             dropped = migrate_checkpoint(directory)
         except (FileNotFoundError, ValueError) as e:
             raise SystemExit(f"{directory}: {e}") from None
-        print(f"{directory}: " + (f"dropped {', '.join(dropped)} (off)" if dropped else "up to date"))
+        done = [f"dropped {', '.join(dropped)} (off)"] if dropped else []
+        if add_filter_bases(directory):
+            done.append("added this machine's escnn filter bases to model.safetensors")
+        print(f"{directory}: " + ("; ".join(done) or "up to date"))
 
 
 if __name__ == "__main__":

@@ -69,3 +69,24 @@ def test_a_model_shares_its_bases_between_its_own_layers_only():
     for (name, a), (_, b) in zip(first.state_dict().items(), second.state_dict().items(), strict=True):
         if name.endswith(BASIS_BUFFER):
             assert torch.equal(a, b), name  # the same values, built by the same escnn
+
+
+def test_migrating_a_0_4_checkpoint_writes_this_machine_s_bases_into_it(tmp_path, capsys):
+    """lerobot-hep 0.4 wrote no bases; the migration rewrites model.safetensors with the bases escnn built here (on
+    the training machine: those it trained with), which from then on travel with the checkpoint."""
+    from safetensors.torch import load_file, save_file
+
+    from lerobot_hep.policy.migrate_checkpoint import main as migrate_main
+
+    torch.manual_seed(0)
+    HEPPolicy(make_config()).save_pretrained(tmp_path)
+    weights = tmp_path / "model.safetensors"
+    saved = load_file(weights)
+    assert any(k.endswith(BASIS_BUFFER) for k in saved)
+    save_file({k: v for k, v in saved.items() if not k.endswith(BASIS_BUFFER)}, weights)  # as 0.4 wrote it
+    migrate_main([str(tmp_path)])
+    assert "added this machine's escnn filter bases" in capsys.readouterr().out
+    migrated = load_file(weights)
+    assert migrated.keys() == saved.keys() and all(torch.equal(migrated[k], v) for k, v in saved.items())
+    migrate_main([str(tmp_path)])
+    assert capsys.readouterr().out.strip().endswith("up to date")  # idempotent
