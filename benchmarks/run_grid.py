@@ -136,7 +136,8 @@ def method_args(method: str, preset: Path, task: str) -> list[str]:
                         if k in box)]
     if not method_applies(method, task):
         raise ValueError(f"{method}: not run on {task!r}, whose keyframe yaw symmetry {keypose_yaw_symmetry(task)} is "
-                         f"not one the CPU preset learns ({YAW_HEAD_SYMMETRIES}): there it trains as {STAND_IN}")
+                         f"not one the CPU preset learns ({', '.join(map(str, YAW_HEAD_SYMMETRIES))}): there it "
+                         f"trains as {STAND_IN}")
     per_task = [f"--policy.keypose_yaw_symmetry={keypose_yaw_symmetry(task)}"] if method == "hep_keypose_yaw" else []
     return [f"--config_path={preset}", *HEP_METHODS[method], *per_task]
 
