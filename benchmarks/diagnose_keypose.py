@@ -63,6 +63,7 @@ from tqdm import tqdm
 from lerobot_hep.pointcloud import OBS_POINT_CLOUD
 from lerobot_hep.policy.configuration_hep import HEPConfig
 from lerobot_hep.policy.geometry import pose10_yaw, wrap_angle
+from lerobot_hep.policy.keypose_yaw import nearest_equivalent_yaw
 from lerobot_hep.policy.modeling_hep import HEPPolicy
 from lerobot_hep.policy.processor_hep import make_hep_pre_post_processors
 from lerobot_hep.policy.voxelize import voxel_index
@@ -192,8 +193,9 @@ def heldout_errors(policy: HEPPolicy, dataset: LeRobotDataset, pre, batch_size: 
         plan = planner.plan_keypose(obs[OBS_POINT_CLOUD], states)
         predicted.append(plan.keypose)
         if plan.yaw is not None:
-            yaw_error = plan.yaw - pose10_yaw(table.keypose_action(index))
-            keypose_yaw_err.append(torch.rad2deg(wrap_angle(yaw_error, 2 * math.pi / c.keypose_yaw_symmetry)).abs())
+            demonstrated_yaw = pose10_yaw(table.keypose_action(index))
+            equivalent = nearest_equivalent_yaw(plan.yaw, demonstrated_yaw, c.keypose_yaw_symmetry)
+            keypose_yaw_err.append(torch.rad2deg(equivalent - demonstrated_yaw).abs())
         held_yaw_err.append(yaw_difference(states[:, -1:].expand_as(demonstrated), demonstrated).abs())
         keypose_err.append((predicted[-1] - truth).norm(dim=-1))
         for name, keypose in (("predicted", predicted[-1]), ("demonstrated", truth)):

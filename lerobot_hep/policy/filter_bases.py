@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import logging
+from collections.abc import Iterable
 
 from escnn.nn.modules.basismanager.basisexpansion_singleblock import SingleBlockBasisExpansion
 from torch import nn
@@ -42,12 +43,18 @@ def own_filter_bases(model: nn.Module) -> nn.Module:
     return model
 
 
+def holds_filter_bases(keys: Iterable[str], prefix: str = "") -> bool:
+    """Whether checkpoint keys (those under ``prefix``) include escnn's bases: False for lerobot-hep 0.4 or earlier."""
+    return any(key.startswith(prefix) and key.endswith(BASIS_BUFFER) for key in keys)
+
+
 def keep_own_bases_if_the_checkpoint_has_none(module: nn.Module, state_dict: dict, prefix: str, *_) -> None:
     """Load-state-dict pre-hook: a checkpoint from lerobot-hep 0.4 or earlier holds no bases; keep the model's own
     (this machine's escnn's) and say so, since its actions equal its writer's only where escnn built the same ones."""
-    if any(key.startswith(prefix) and key.endswith(BASIS_BUFFER) for key in state_dict):
+    if holds_filter_bases(state_dict, prefix):
         return
-    own = {prefix + key: value for key, value in module.state_dict().items() if key.endswith(BASIS_BUFFER)}
+    own = {prefix + name: basis for name, basis in module.named_buffers(remove_duplicate=False)
+           if name.endswith(BASIS_BUFFER)}
     if not own:
         return
     logging.getLogger(__name__).warning(

@@ -74,14 +74,14 @@ def add_filter_bases(pretrained_model: str | Path) -> bool:
     from safetensors import safe_open
     from safetensors.torch import save_model
 
-    from .filter_bases import BASIS_BUFFER
+    from .filter_bases import holds_filter_bases
     from .modeling_hep import HEPPolicy
 
     weights = Path(pretrained_model) / "model.safetensors"
     if not weights.is_file():
         return False
     with safe_open(weights, "pt") as f:
-        if any(key.endswith(BASIS_BUFFER) for key in f.keys()):
+        if holds_filter_bases(f.keys()):
             return False
     save_model(HEPPolicy.from_pretrained(pretrained_model), str(weights))  # LeRobot's own writer
     return True
