@@ -23,6 +23,11 @@ kernel is 2-3 times slower than oneDNN's. Planning one observation at a time (a 
 latency) is that case, so :func:`conv3d` calls oneDNN directly without gradients: the CPU preset's high level then
 runs about 2.5 times as fast at batch 1 (``bench_policy.py --baseline``, ``keypose_ms``).
 
+With gradients, one more: oneDNN hands back the input's gradient in channels-last layout whichever kernel ran, while
+the ReLU and batch-norm outputs it meets on its way back are contiguous, and PyTorch's elementwise backward kernels
+are several times slower on operands of mixed layouts (``threshold_backward`` on a 16^3 grid: 6.7 ms against 0.5 ms).
+So :func:`conv3d` makes that gradient contiguous once (:func:`contiguous_grad`).
+
 Values agree with PyTorch's to float rounding (tests compare them), so equivariance and checkpoints are untouched;
 CUDA and other convolution settings (padding modes, strides, dilation, groups) use escnn's own path.
 """
@@ -74,6 +79,24 @@ def conv3d_channels_last(x: Tensor, weight: Tensor, bias: Tensor | None, padding
     return F.conv3d(x.to(memory_format=cl), weight.to(memory_format=cl), bias, padding=padding).contiguous()
 
 
+class _ContiguousGrad(torch.autograd.Function):
+    """Identity forward; backward returns the incoming gradient in contiguous layout."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor) -> Tensor:
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> Tensor:
+        return grad.contiguous()
+
+
+def contiguous_grad(x: Tensor) -> Tensor:
+    """``x`` itself (a view) whose gradient reaches the layers before it contiguous, whatever layout the layer after
+    it returns (module doc)."""
+    return _ContiguousGrad.apply(x)
+
+
 # The training paths of a CPU convolution, in the order training_kernel() numbers them.
 TRAINING_KERNELS = {
     "onednn": lambda x, w, b, pad: F.conv3d(x, w, b, padding=pad),
@@ -97,14 +120,16 @@ def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None = None, padding: int |
     """``F.conv3d`` with stride 1: ``(B, C_in, D, H, W)`` x ``(C_out, C_in, k, k, k)`` -> ``(B, C_out, D', H', W')``.
 
     On CPU with gradients enabled this runs whichever of oneDNN's default kernels, the forward-convolution gradients
-    and channels-last kernels is fastest for the shapes on this machine (:func:`training_kernel`); without gradients,
+    and channels-last kernels is fastest for the shapes on this machine (:func:`training_kernel`), the input's
+    gradient returned contiguous (:func:`contiguous_grad`); without gradients,
     float32 inputs go to oneDNN whatever their batch size (module doc). Otherwise, and under autocast (which casts
     ``F.conv3d``'s inputs itself), this is ``F.conv3d``.
     """
     pad = (padding,) * 3 if isinstance(padding, int) else tuple(padding)
     if x.device.type == "cpu" and not torch.is_autocast_enabled("cpu"):
         if needs_grad(x, weight):
-            return TRAINING_KERNELS[training_kernel(x, weight, bias, pad)](x, weight, bias, pad)
+            kernel = TRAINING_KERNELS[training_kernel(x, weight, bias, pad)]
+            return kernel(contiguous_grad(x) if x.requires_grad else x, weight, bias, pad)
         if x.dtype == torch.float32 and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled:
             return torch.mkldnn_convolution(x, weight, bias, pad, (1, 1, 1), (1, 1, 1), 1)
     return F.conv3d(x, weight, bias, padding=pad)

@@ -24,6 +24,7 @@ from escnn import nn as enn
 from torch import Tensor, nn
 
 from .conv3d import R3Conv
+from .upsampling import R3Upsampling
 from .voxelize import escnn_grid_to_xyz
 
 
@@ -116,9 +117,10 @@ def _check_grid(x: enn.GeometricTensor, in_type: enn.FieldType, levels: int) -> 
 class EquivariantUNet3D(nn.Module):
     """``C_N``-equivariant 3-D U-Net: feature grid -> invariant per-voxel logits (the high-level heatmap).
 
-    Encoder: :func:`down_blocks`. Decoder per level: trilinear ``R3Upsampling`` x2 (nearest is not equivariant),
-    concatenation with the skip (the direct sum of their field types), :func:`conv_block`. Head: ``GroupPooling``
-    (max over each regular field: invariant) and a 1x1x1 conv to one scalar field.
+    Encoder: :func:`down_blocks`. Decoder per level: trilinear ``R3Upsampling`` x2 (nearest is not equivariant;
+    computed as matrix products, :mod:`.upsampling`), concatenation with the skip (the direct sum of their field
+    types), :func:`conv_block`. Head: ``GroupPooling`` (max over each regular field: invariant) and a 1x1x1 conv to
+    one scalar field.
 
     Symmetry: rotating the input by 90 degrees (``GeometricTensor.transform``) rotates the logit grid the same way:
     ``unet(rot(x)) == torch.rot90(unet(x), 1, dims=(1, 2))`` for a +90 degree (x -> y) rotation.
@@ -151,7 +153,7 @@ class EquivariantUNet3D(nn.Module):
         for i in reversed(range(len(self.widths) - 1)):
             deep = enn.FieldType(gspace, self.widths[i + 1] * reg)
             skip = enn.FieldType(gspace, self.widths[i] * reg)
-            self.up_samplers.append(enn.R3Upsampling(deep, scale_factor=2, mode="trilinear", align_corners=False))
+            self.up_samplers.append(R3Upsampling(deep))
             self.up.append(conv_block(deep + skip, skip, kernel_size, full_basis))
         top = enn.FieldType(gspace, self.widths[0] * reg)
         self.pool = enn.GroupPooling(top)

@@ -38,6 +38,27 @@ def test_conv3d_matches_autograd(kernel, padding, grid):
             assert torch.allclose(a, b, rtol=1e-4, atol=1e-4 * b.abs().max().item()), name
 
 
+@pytest.mark.parametrize("kernel", list(TRAINING_KERNELS))
+def test_the_input_gradient_comes_back_contiguous_whichever_kernel_runs(monkeypatch, kernel):
+    """oneDNN returns channels-last input gradients; conv3d hands the layers before it a contiguous one, with the
+    same values."""
+    key = ("conv3d", ((2, 4, 6, 6, 6), torch.float32, True), ((3, 4, 3, 3, 3), torch.float32, True),
+           ((3,), torch.float32, True), (1, 1, 1), False)
+    monkeypatch.setattr(kernel_timing, "_CHOICES", {key: list(TRAINING_KERNELS).index(kernel)})
+    g = torch.Generator().manual_seed(3)
+    leaf = torch.randn(2, 4, 6, 6, 6, generator=g, requires_grad=True)
+    weight = torch.randn(3, 4, 3, 3, 3, generator=g, requires_grad=True)
+    bias = torch.randn(3, generator=g, requires_grad=True)
+    grad_out = torch.randn(2, 3, 6, 6, 6, generator=g)
+    seen = {}
+    x = leaf * 1.0  # a layer's output, not a leaf: autograd passes its gradient on in whatever layout it gets
+    x.register_hook(lambda grad: seen.setdefault("grad", grad))
+    conv3d(x, weight, bias, 1).backward(grad_out)
+    assert len(kernel_timing._CHOICES) == 1  # the chosen kernel ran, nothing was timed
+    assert seen["grad"].is_contiguous()
+    expect = F.conv_transpose3d(grad_out, weight.detach(), padding=1)
+    assert torch.allclose(seen["grad"], expect, rtol=1e-4, atol=1e-4 * expect.abs().max().item())
+
 def test_the_backward_choice_is_timed_once_per_shape(monkeypatch):
     monkeypatch.setattr(kernel_timing, "_CHOICES", {})
     x = torch.randn(2, 4, 6, 6, 6, requires_grad=True)
