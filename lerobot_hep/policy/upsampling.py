@@ -13,26 +13,32 @@ Values agree with ``F.interpolate(..., scale_factor=2, mode="trilinear", align_c
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from escnn import nn as enn
 from torch import Tensor
 
 
+@functools.lru_cache(maxsize=64)
 def linear_upsampling_matrix(n: int, device: torch.device | None = None, dtype: torch.dtype | None = None) -> Tensor:
     """``(2n, n)`` weights of 1-D linear interpolation by 2 with ``align_corners=False``: output sample ``o`` reads
     the input at ``o / 2 - 1/4``, clamped at the first and last samples, as ``F.interpolate`` does.
 
     Symmetric under reversing both axes (``m.flip(0, 1) == m``), so it commutes with the grid's 90-degree rotations.
+    Cached per size, device and dtype (a dozen small ops to build, which would cost planning's batch-1 high level
+    about a millisecond per call); read-only: the cache hands out the same tensor to every caller.
     """
-    rows = torch.arange(2 * n, device=device)
-    source = (rows.double() / 2 - 0.25).clamp(min=0)
-    low = source.floor().long().clamp(max=n - 1)
-    high = (low + 1).clamp(max=n - 1)
-    frac = source - low
-    m = torch.zeros(2 * n, n, device=device, dtype=torch.float64)
-    m.index_put_((rows, low), 1 - frac, accumulate=True)
-    m.index_put_((rows, high), frac, accumulate=True)  # where high == low (the last sample), the weights add to 1
-    return m.to(dtype or torch.get_default_dtype())
+    with torch.inference_mode(False):  # a cached tensor must be usable by autograd later, wherever it was built
+        rows = torch.arange(2 * n, device=device)
+        source = (rows.double() / 2 - 0.25).clamp(min=0)
+        low = source.floor().long().clamp(max=n - 1)
+        high = (low + 1).clamp(max=n - 1)
+        frac = source - low
+        m = torch.zeros(2 * n, n, device=device, dtype=torch.float64)
+        m.index_put_((rows, low), 1 - frac, accumulate=True)
+        m.index_put_((rows, high), frac, accumulate=True)  # where high == low (the last sample) the weights add to 1
+        return m.to(dtype or torch.get_default_dtype())
 
 
 def upsample_trilinear_2x(x: Tensor) -> Tensor:

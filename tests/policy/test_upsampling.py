@@ -50,3 +50,13 @@ def test_module_is_equivariant_and_checks_its_input():
     other = enn.FieldType(gspace, 3 * [gspace.regular_repr])
     with pytest.raises(ValueError, match="wrong field type"):
         up(enn.GeometricTensor(torch.randn(2, other.size, 4, 4, 4), other))
+
+
+def test_matrices_built_during_inference_serve_training_later():
+    """Planning (inference mode) may build a size's matrix first; a training step in the same process reuses it."""
+    linear_upsampling_matrix.cache_clear()
+    with torch.inference_mode():
+        upsample_trilinear_2x(torch.randn(1, 2, 3, 3, 3))
+    x = torch.randn(1, 2, 3, 3, 3, requires_grad=True)
+    upsample_trilinear_2x(x).sum().backward()
+    torch.testing.assert_close(x.grad, torch.full_like(x, 8.0))  # each input sample's weights sum to 2 per axis
