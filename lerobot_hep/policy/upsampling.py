@@ -1,11 +1,12 @@
-"""escnn's trilinear ``R3Upsampling`` by 2, computed as three small matrix products: the same values, 3-4x faster.
+"""escnn's trilinear ``R3Upsampling`` by 2, computed as three small matrix products: the same values, 2-4.5x faster.
 
 The U-Net's decoder doubles its grid with trilinear interpolation (``align_corners=False``; nearest would break the
 rotation symmetry). On CPU, PyTorch's ``upsample_trilinear3d`` kernel and its backward are slow on the policy's grids:
 on a 2-core AMD EPYC (one thread) the 8^3 -> 16^3 upsampling of the CPU preset's 32 channels at batch 16 took 39 ms
 forward and backward, about 5 % of a training step. Linear interpolation is separable, so the same output is one
 ``(2n, n)`` matrix applied along each axis in turn (:func:`linear_upsampling_matrix`); as matrix products that took
-8.5 ms, forward and backward, and planning's batch-1 high level gains the same way.
+8.5 ms, forward and backward (the 4^3 -> 8^3 one of 64 channels: 5.3 against 10.6 ms). At batch 1 (planning):
+0.14 against 0.75 ms and 0.15 against 0.29 ms, about 0.7 ms of the high level's 10.
 
 Values agree with ``F.interpolate(..., scale_factor=2, mode="trilinear", align_corners=False)`` to float rounding
 (tests compare them), so equivariance and checkpoints are untouched (the module holds no parameters).
