@@ -234,6 +234,13 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"keypose_yaw_symmetry must be >= 0 (0: off), got {self.keypose_yaw_symmetry}")
         if self.keypose_yaw_symmetry and self.action_layout != "pose10":
             raise ValueError(f"keypose_yaw_symmetry needs the pose10 layout (a rotation), got {self.action_layout!r}")
+        m, n = self.keypose_yaw_symmetry, self.effective_group_order
+        if m and n > 1 and m % n == 0:
+            # the head's frequency-m vector does not turn under C_n's rotations (2 pi m / n is a whole turn)
+            logging.warning(f"keypose_yaw_symmetry={m} on C{n}: the yaw head's frequency-{m} vector is invariant under "
+                            f"the networks' {360 // n}-degree turns, and the high level did not learn such a yaw in "
+                            f"the diagnostic (stack_blocks, m = 4 on C4); group_order={2 * n} did "
+                            "(benchmarks/results/diagnose/README.md)")
         if self.augment_shift_voxels < 0:
             raise ValueError(f"augment_shift_voxels must be >= 0, got {self.augment_shift_voxels}")
         if self.ema_power <= 0 or not 0 <= self.ema_max_decay < 1:

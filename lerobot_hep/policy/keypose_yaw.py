@@ -19,7 +19,8 @@ whatever the network computes from it comes back after a quarter turn, while the
 quarter turn. ``m`` times the yaw comes back with the cube; an ordinary vector at the yaw cannot (equivariance makes
 it vanish on a symmetric object), as a bar's yaw in ``tests/policy/test_keypose_yaw.py`` shows. A push direction
 (slide_block) is a full-circle quantity, where either works. On stack_blocks' cubes both heads have stayed at chance
-so far (docs/design.md).
+on C4 networks, where a frequency-4 vector does not turn at all; trained alone on C8, the high level learns the
+cubes' yaw (benchmarks/results/diagnose/README.md; ``HEPConfig`` warns where ``group_order`` divides ``m``).
 
 Symmetry: turning the scene by ``theta`` about z turns the vectors by ``m theta`` and moves them with the grid,
 adds ``theta`` to the current yaw and so to the chosen candidate: the planned yaw is SO(2)-equivariant (exactly for
