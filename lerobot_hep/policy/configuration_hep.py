@@ -238,9 +238,9 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
         if m and n > 1 and m % n == 0:
             # the head's frequency-m vector does not turn under C_n's rotations (2 pi m / n is a whole turn)
             logging.warning(f"keypose_yaw_symmetry={m} on C{n}: the yaw head's frequency-{m} vector is invariant under "
-                            f"the networks' {360 // n}-degree turns, and the high level did not learn such a yaw in "
-                            f"the diagnostic (stack_blocks, m = 4 on C4); group_order={2 * n} did "
-                            "(benchmarks/results/diagnose/README.md)")
+                            f"the networks' {360 // n}-degree turns; on stack_blocks (m = 4) such a yaw stayed at "
+                            "chance on C4 and was learned on C8 (benchmarks/results/diagnose/README.md): a "
+                            f"group_order that does not divide {m}, e.g. {2 * m}, turns it")
         if self.augment_shift_voxels < 0:
             raise ValueError(f"augment_shift_voxels must be >= 0, got {self.augment_shift_voxels}")
         if self.ema_power <= 0 or not 0 <= self.ema_max_decay < 1:

@@ -127,15 +127,14 @@ def test_bfloat16_autocast_only_where_the_cpu_has_bfloat16_arithmetic(monkeypatc
 
 def test_a_yaw_symmetry_the_group_cannot_turn_is_warned_about(caplog):
     """The frequency-m yaw vector is invariant under C_N where N divides m: the config warns, naming a group that
-    turns it; where it turns (m = 2 on C4, m = 4 on C8) or without equivariance, no warning."""
-    for m, n, equivariant, warned in ((4, 4, True, True), (2, 2, True, True), (2, 4, True, False),
-                                      (4, 8, True, False), (4, 4, False, False)):
+    turns it (2m); where it turns (m = 2 on C4, m = 4 on C8) or without equivariance, no warning."""
+    for m, n, equivariant, warned in ((4, 4, True, True), (2, 2, True, True), (4, 2, True, True),
+                                      (2, 4, True, False), (4, 8, True, False), (4, 4, False, False)):
         caplog.clear()
         config(keypose_yaw_symmetry=m, group_order=n, use_equivariance=equivariant)
         assert (f"keypose_yaw_symmetry={m} on C{n}" in caplog.text) is warned, (m, n, equivariant)
-    caplog.clear()
-    config(keypose_yaw_symmetry=4, group_order=4)
-    assert "group_order=8 did" in caplog.text
+        assert (f"e.g. {2 * m}, turns it" in caplog.text) is warned
+
 
 @pytest.mark.parametrize(
     "mapping",
