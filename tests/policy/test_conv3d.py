@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from escnn import gspaces
 from escnn import nn as enn
 
+from lerobot_hep.policy import conv3d as conv3d_module
 from lerobot_hep.policy import kernel_timing
 from lerobot_hep.policy.conv3d import TRAINING_KERNELS, R3Conv, conv3d, training_kernel
 
@@ -42,9 +43,8 @@ def test_conv3d_matches_autograd(kernel, padding, grid):
 def test_the_input_gradient_comes_back_contiguous_whichever_kernel_runs(monkeypatch, kernel):
     """oneDNN returns channels-last input gradients; conv3d hands the layers before it a contiguous one, with the
     same values."""
-    key = ("conv3d", ((2, 4, 6, 6, 6), torch.float32, True), ((3, 4, 3, 3, 3), torch.float32, True),
-           ((3,), torch.float32, True), (1, 1, 1), False)
-    monkeypatch.setattr(kernel_timing, "_CHOICES", {key: list(TRAINING_KERNELS).index(kernel)})
+    monkeypatch.setattr(kernel_timing, "_CHOICES", {})
+    monkeypatch.setattr(conv3d_module, "training_kernel", lambda *_: kernel)  # this kernel, without timing
     g = torch.Generator().manual_seed(3)
     leaf = torch.randn(2, 4, 6, 6, 6, generator=g, requires_grad=True)
     weight = torch.randn(3, 4, 3, 3, 3, generator=g, requires_grad=True)
@@ -54,7 +54,7 @@ def test_the_input_gradient_comes_back_contiguous_whichever_kernel_runs(monkeypa
     x = leaf * 1.0  # a layer's output, not a leaf: autograd passes its gradient on in whatever layout it gets
     x.register_hook(lambda grad: seen.setdefault("grad", grad))
     conv3d(x, weight, bias, 1).backward(grad_out)
-    assert len(kernel_timing._CHOICES) == 1  # the chosen kernel ran, nothing was timed
+    assert not kernel_timing._CHOICES  # the chosen kernel ran, nothing was timed
     assert seen["grad"].is_contiguous()
     expect = F.conv_transpose3d(grad_out, weight.detach(), padding=1)
     assert torch.allclose(seen["grad"], expect, rtol=1e-4, atol=1e-4 * expect.abs().max().item())
