@@ -27,6 +27,15 @@ scheduler gave to them, the CPU time does not (what they take from the caches an
 the pairs in the same minutes where a planning change is measured on a noisy machine).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_policy.py --baseline fb01b45 --clock cpu --no-train --pairs 9
+
+``--variant NAME='KEY=VALUE ...'`` (repeatable) times the CPU preset with those ``HEPConfig`` settings (JSON values)
+against the plain preset in this one process: each config's training step as lerobot-train runs it (bfloat16
+autocast where the preset's ``use_amp`` holds on this CPU), its high level alone and a chunk with its sampler, over
+``--pairs`` rounds in alternating order; it prints the medians and the ratios variant / preset. Where a change is a
+setting, this resolves a few percent that separate processes on a shared machine scatter.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_policy.py --clock cpu --pairs 6 \
+        --variant yaw4='keypose_yaw_symmetry=4' --variant yaw4_c8high='keypose_yaw_symmetry=4 high_group_order=8'
 """
 
 from __future__ import annotations
@@ -97,6 +106,31 @@ def hep_config(preset: str, device: str, **overrides) -> HEPConfig:
     )
 
 
+def hep_training_step(model, config: HEPConfig, device: str, batch: int):
+    """``step(amp=False)``: one training step of ``model`` on a random batch, what lerobot-train's update_policy does
+    around the policy (train(), forward, backward, gradient clipping, the preset's AdamW step)."""
+    cloud = random_cloud(batch, config.num_points, config, device)
+    states = torch.randn(batch, config.n_state_history, 10, device=device) * 0.05
+    states[..., :3] += torch.tensor([0.5, 0.0, 0.2], device=device)
+    actions = states[:, -1:].repeat(1, config.horizon, 1)
+    keypose = states[:, -1, :3]
+    # a --baseline tree may predate the yaw head: pass its target only where the config has one
+    yaw = [torch.rand(batch, device=device) * 6.28] if getattr(config, "keypose_yaw_symmetry", 0) else []
+    optimizer_preset = config.get_optimizer_preset()  # this tree's: lerobot-train builds the same
+    optimizer = optimizer_preset.build(model.parameters())
+
+    def step(amp: bool = False):
+        model.train()
+        with torch.autocast(device, dtype=torch.bfloat16, enabled=amp):
+            high, low, _ = model.compute_loss(cloud, states, actions, keypose, *yaw)
+        (high + low).backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), optimizer_preset.grad_clip_norm)
+        optimizer.step()
+        optimizer.zero_grad()
+
+    return step
+
+
 def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool, amp: bool = False) -> dict:
     """Figures of one config; ``amp``: also the training step under bfloat16 autocast (LeRobot's
     ``--policy.use_amp=true``; HEP plans in float32 on a CPU either way), ``train_ms_per_sample_bf16``, timed after
@@ -118,23 +152,7 @@ def bench_hep(preset: str, device: str, batch: int, repeats: int, train: bool, a
     out["build_s"] = time.perf_counter() - start
     out["params_M"] = sum(p.numel() for p in model.parameters()) / 1e6
     if train:
-        cloud = random_cloud(batch, config.num_points, config, device)
-        states = torch.randn(batch, config.n_state_history, 10, device=device) * 0.05
-        states[..., :3] += torch.tensor([0.5, 0.0, 0.2], device=device)
-        actions = states[:, -1:].repeat(1, config.horizon, 1)
-        keypose = states[:, -1, :3]
-        optimizer_preset = config.get_optimizer_preset()  # this tree's: lerobot-train builds the same
-        optimizer = optimizer_preset.build(model.parameters())
-
-        def step(amp: bool = False):  # what lerobot-train's update_policy does around the policy
-            model.train()
-            with torch.autocast(device, dtype=torch.bfloat16, enabled=amp):
-                high, low, _ = model.compute_loss(cloud, states, actions, keypose)
-            (high + low).backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), optimizer_preset.grad_clip_norm)
-            optimizer.step()
-            optimizer.zero_grad()
-
+        step = hep_training_step(model, config, device, batch)
         out["train_ms_per_sample"] = 1e3 * timed(step, max(1, repeats // 2), device) / batch
         with FlopCounterMode(display=False) as flops:  # after the timing: kernel choices are made and cached
             step()
@@ -225,6 +243,81 @@ def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device
               f"{base / bf16:.2f}")
 
 
+def parse_settings_variant(spec: str) -> tuple[str, dict]:
+    """``NAME='KEY=VALUE [KEY=VALUE ...]'`` (HEPConfig fields, JSON values) -> ``(NAME, settings)``; SystemExit naming
+    the expected form otherwise."""
+    name, sep, settings = spec.partition("=")
+    fields = [s.partition("=") for s in settings.split()]
+    if not (sep and name and fields and all(key and eq and value for key, eq, value in fields)):
+        raise SystemExit(f"a variant is NAME='KEY=VALUE [KEY=VALUE ...]' (HEPConfig fields), got {spec!r}")
+    try:
+        return name, {key: json.loads(value) for key, _, value in fields}
+    except json.JSONDecodeError as e:
+        raise SystemExit(f"variant {name}: values are JSON (8, true, [8,16], '\"DDIM\"'), got {settings!r}: "
+                         f"{e}") from None
+
+
+def hep_timers(model, config: HEPConfig, device: str, batch: int) -> dict:
+    """``{figure: (fn, samples)}`` for :func:`compare_variants`: a training step as lerobot-train runs it (bfloat16
+    autocast where the config's ``use_amp`` is on), the high level alone and a chunk with the config's sampler (eval
+    mode, no gradients, batch 1)."""
+    step = hep_training_step(model, config, device, batch)
+    cloud = random_cloud(1, config.num_points, config, device)
+    states = torch.zeros(1, config.n_state_history, 10, device=device)
+
+    def planning():
+        if model.training:  # only after a training step: eval() re-expands escnn's filters, which retraces the graph
+            model.eval()
+
+    @torch.no_grad()
+    def keypose():
+        planning()
+        model.keypose(model.keypose_logits(cloud, states))
+
+    @torch.no_grad()
+    def chunk():
+        planning()
+        model.generate(cloud, states)
+
+    return {"train_ms_per_sample": (lambda: step(amp=config.use_amp), batch), "keypose_ms": (keypose, 1),
+            "chunk_ms": (chunk, 1)}
+
+
+def compare_variants(variants: dict[str, dict], rounds: int, batch: int, repeats: int, device: str) -> dict:
+    """Time the CPU preset and each variant of it (the preset with those settings) in this process, ``rounds``
+    times in alternating order, and print the medians and the ratios variant / preset (higher = the variant
+    slower). One process, so the ratios resolve changes of a few percent that subprocesses on a shared machine
+    scatter. Returns the medians per config."""
+    from lerobot_hep.policy.modeling_hep import HEPModel
+
+    timers = {}
+    for name, settings in {"cpu preset": {}, **variants}.items():
+        try:
+            config = hep_config("cpu", device, **settings)
+        except (TypeError, ValueError) as e:
+            raise SystemExit(f"variant {name}: {e}") from None
+        timers[name] = hep_timers(HEPModel(config).to(device), config, device, batch)
+    figures = {name: {key: [] for key in timer} for name, timer in timers.items()}
+    for r in range(rounds):
+        order = list(timers) if r % 2 == 0 else list(reversed(timers))
+        for name in order:
+            for key, (fn, per) in timers[name].items():
+                figures[name][key].append(1e3 * timed(fn, max(1, repeats // 2), device) / per)
+        print(f"round {r + 1}/{rounds}: " + ", ".join(f"{n} {figures[n]['train_ms_per_sample'][-1]:.1f}"
+                                                      for n in timers), flush=True)
+    medians = {name: {key: statistics.median(v) for key, v in keys.items()} for name, keys in figures.items()}
+    base = medians["cpu preset"]
+    print(f"\n[HEP CPU preset and its variants, ms, median of {rounds} alternating rounds in one process; "
+          "(x): variant / preset, higher = the variant slower]")
+    print(f"  {'':24s}" + "".join(f"{key:>28s}" for key in base))
+    for name, values in medians.items():
+        cells = "".join(f"{f'{v:.1f} ({v / base[k]:.2f}x)':>28s}" for k, v in values.items())
+        print(f"  {name:24s}{cells}")
+    for name, settings in variants.items():
+        print(f"  {name}: {' '.join(f'{k}={json.dumps(v)}' for k, v in settings.items())}")
+    return medians
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -242,6 +335,9 @@ def main() -> None:
                         help="wall time, or this process's CPU time (one thread on a CPU: figures that other "
                              "processes on the machine do not inflate)")
     parser.add_argument("--no-train", action="store_true", help="leave HEP's training step out: planning figures only")
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME='KEY=VALUE ...'",
+                        help="time the CPU preset with these HEPConfig settings (JSON values) against the plain "
+                             "preset, in this process (repeatable); --pairs sets the rounds")
     parser.add_argument("--hep-cpu-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.clock == "cpu" and (args.device != "cpu" or torch.get_num_threads() != 1):
@@ -251,6 +347,14 @@ def main() -> None:
     clock = CLOCKS[args.clock]
     torch.manual_seed(0)
     print(f"device={args.device} torch threads={torch.get_num_threads()}")
+    if args.variant and args.baseline:
+        parser.error("--variant compares settings on this tree, --baseline this tree with another: one at a time")
+    if args.variant:
+        medians = compare_variants(dict(map(parse_settings_variant, args.variant)), args.pairs, args.batch,
+                                   args.repeats, args.device)
+        if args.json:
+            write_figures(args.json, {f"{n}/{k}": v for n, keys in medians.items() for k, v in keys.items()})
+        return
     if args.baseline:
         return compare_with_baseline(args.baseline, args.pairs, args.batch, args.repeats, args.device, args.amp,
                                      args.clock, train=not args.no_train)

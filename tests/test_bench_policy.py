@@ -1,0 +1,58 @@
+"""benchmarks/bench_policy.py's --variant mode: its settings parse as HEPConfig fields, bad ones are named, and the
+timers it alternates run the variant's own model (no timing is asserted)."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+BENCH = Path(__file__).parents[1] / "benchmarks"
+sys.path.insert(0, str(BENCH))  # bench_policy imports baseline as a sibling script
+spec = importlib.util.spec_from_file_location("bench_policy", BENCH / "bench_policy.py")
+bench_policy = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(bench_policy)
+
+
+def test_a_variant_is_a_name_and_json_settings():
+    assert bench_policy.parse_settings_variant("c8_high=high_group_order=8 keypose_yaw_symmetry=4") == (
+        "c8_high", {"high_group_order": 8, "keypose_yaw_symmetry": 4})
+    assert bench_policy.parse_settings_variant('ddim=noise_scheduler_type="DDIM" unet_widths=[4,8,8]') == (
+        "ddim", {"noise_scheduler_type": "DDIM", "unet_widths": [4, 8, 8]})
+    for bad in ("c8", "c8=", "c8=group_order", "=group_order=8", "c8=group_order="):
+        with pytest.raises(SystemExit, match="a variant is NAME="):
+            bench_policy.parse_settings_variant(bad)
+    with pytest.raises(SystemExit, match="variant ddim: values are JSON"):
+        bench_policy.parse_settings_variant("ddim=noise_scheduler_type=DDIM")
+
+
+def test_a_setting_hep_config_refuses_is_named_with_its_variant():
+    with pytest.raises(SystemExit, match="variant typo: .*group_ordr"):
+        bench_policy.compare_variants({"typo": {"group_ordr": 8}}, rounds=1, batch=2, repeats=1, device="cpu")
+    with pytest.raises(SystemExit, match="variant c6_high: high_group_order must be 0"):
+        bench_policy.compare_variants({"c6_high": {"high_group_order": 6}}, rounds=1, batch=2, repeats=1, device="cpu")
+
+
+def test_the_timers_train_and_plan_the_variants_model(monkeypatch):
+    """One training step changes the variant's weights; planning afterwards gives a chunk of the config's shape, and a
+    second plan with no step between does not switch the model back to training or re-expand its filters."""
+    from lerobot_hep.policy.modeling_hep import HEPModel
+
+    config = bench_policy.hep_config("cpu", "cpu", high_group_order=8, keypose_yaw_symmetry=4, num_points=256,
+                                     use_amp=False)
+    torch.manual_seed(0)
+    model = HEPModel(config)
+    assert model.high_encoder.gspace.fibergroup.order() == 8
+    timers = bench_policy.hep_timers(model, config, "cpu", batch=2)
+    assert set(timers) == {"train_ms_per_sample", "keypose_ms", "chunk_ms"} and timers["train_ms_per_sample"][1] == 2
+    before = [p.detach().clone() for p in model.parameters()]
+    timers["train_ms_per_sample"][0]()
+    assert model.training and any(not torch.equal(a, p) for a, p in zip(before, model.parameters(), strict=True))
+    timers["chunk_ms"][0]()
+    assert not model.training
+    calls = []
+    monkeypatch.setattr(model, "eval", lambda: calls.append(1) or model)
+    timers["keypose_ms"][0]()
+    timers["chunk_ms"][0]()
+    assert calls == []  # already in eval mode: not called again
