@@ -58,6 +58,7 @@ from run_grid import (
     machine,
     method_applies,
     method_args,
+    trained_with_autocast,
     tree_env,
 )
 
@@ -205,7 +206,8 @@ def main(argv: list[str] | None = None) -> None:
                    "eval_wall_s": round(eval_wall, 1), "success": success, "ci_low": lo, "ci_high": hi, "episodes": n,
                    **{k: log.get(k) for k in ("loss", "keypose_error_m", "loss_high", "loss_low")},
                    **{k: log[k] for k in ("keypose_yaw_error_deg",) if k in log},
-                   "machine": machine(), **({"eval_rev": eval_rev} if suffix and eval_rev else {})}
+                   "machine": machine(), "use_amp": trained_with_autocast(checkpoint),
+                   **({"eval_rev": eval_rev} if suffix and eval_rev else {})}
             with curves.open("a") as f:  # appended only once the row is complete
                 f.write(json.dumps(row) + "\n")
             print(f"{ident['method']} @ {rev} step {step}: success {success:.2f} [{lo:.2f}, {hi:.2f}], keypose error "

@@ -81,6 +81,11 @@ HEP_METHODS = {
     # ``--policy.keypose_yaw_symmetry`` from the UR5e task), at the loss weight measured on slide_block.
     "hep_keypose_yaw": ["--policy.keypose_yaw_loss_weight=0.2"],
 }
+# The grid trains HEP in float32 on every machine. The CPU presets turn bfloat16 autocast on where the CPU has
+# bfloat16 arithmetic (and only there), and at the grid's equal steps it learned less: each of the five grid rows
+# trained under it scored below the float32 rows of its task and method (README, "Why the presets use bfloat16").
+# So a row would depend on the machine it ran on; rows trained under autocast are not grid rows (_grid_row).
+HEP_PRECISION = ["--policy.use_amp=false"]
 # LeRobot's diffusion policy (observation.state + observation.images.front), smaller than its default for CPU:
 # UNet (64,128,256) instead of (512,1024,2048), ResNet18 from scratch with GroupNorm (no download) on the front
 # camera resized to 84x112 (no crop), horizon 16 / 8 action steps / 2 obs steps (the Diffusion Policy paper's
@@ -139,7 +144,7 @@ def method_args(method: str, preset: Path, task: str) -> list[str]:
                          f"not one the CPU preset learns ({', '.join(map(str, YAW_HEAD_SYMMETRIES))}): there it "
                          f"trains as {STAND_IN}")
     per_task = [f"--policy.keypose_yaw_symmetry={keypose_yaw_symmetry(task)}"] if method == "hep_keypose_yaw" else []
-    return [f"--config_path={preset}", *HEP_METHODS[method], *per_task]
+    return [f"--config_path={preset}", *HEP_PRECISION, *HEP_METHODS[method], *per_task]
 
 
 def train_range(yaw_range: str | None, region: str | None) -> str:
@@ -213,6 +218,7 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     run_stage(eval_command(checkpoint, suite.env_type, task, episodes, EVAL_BATCH_SIZE, EVAL_SEED0 + 1000 * seed,
                            row_dir / "eval", eval_args(suite.name, method)), row_dir / "eval.log", env=env)
     overall = json.loads((row_dir / "eval" / "eval_info.json").read_text())["overall"]
+    use_amp = trained_with_autocast(checkpoint)
     from lerobot_hep.viz.plots import wilson_interval
 
     n = int(overall["n_episodes"])
@@ -221,7 +227,19 @@ def run_row(out: Path, task: str, demos: int, method: str, seed: int, steps: int
     return {"task": task, "method": method, "demos": demos, "success": success, "seed": seed, "episodes": n,
             "train_steps": steps, "wall_s": round(time.time() - start, 1), "train_wall_s": round(train_wall, 1),
             "eval_wall_s": round(time.time() - start - train_wall, 1), "ci_low": lo, "ci_high": hi,
-            "train_range": setting, "rev": rev, "machine": machine()}
+            "train_range": setting, "rev": rev, "machine": machine(), "use_amp": use_amp}
+
+
+def trained_with_autocast(checkpoint: Path) -> bool:
+    """Whether the policy saved at ``checkpoint`` trained under bfloat16 autocast (its config's ``use_amp``, as
+    training ran it: HEPConfig turns it off on a CPU without bfloat16 arithmetic): the ``use_amp`` rows record."""
+    return bool(json.loads((checkpoint / "config.json").read_text()).get("use_amp", False))
+
+
+def _grid_row(r: dict) -> bool:
+    """A row trained in float32 (``use_amp`` false or absent: before the CPU presets' autocast, or on a CPU without
+    bfloat16 arithmetic), as the grid trains (``HEP_PRECISION``)."""
+    return not r.get("use_amp", False)
 
 
 def load_rows(path: Path) -> list[dict]:
@@ -243,7 +261,7 @@ def curve_grid_rows(path: Path) -> list[dict]:
     here, the later row in the file."""
     rows: dict[tuple, dict] = {}
     for r in load_rows(path):
-        if r["method"] in METHODS and r.get("train_steps") == r["step"]:
+        if r["method"] in METHODS and r.get("train_steps") == r["step"] and _grid_row(r):
             r = {**r, "wall_s": round(r["train_wall_s"] + r["eval_wall_s"], 1), "train_range": "full"}
             key = row_key(r)
             if key not in rows or commit_time(r.get("rev")) >= commit_time(rows[key].get("rev")):
@@ -291,7 +309,7 @@ def commit_time(rev: str | None) -> int:
 
 def all_rows(out: Path) -> list[dict]:
     """``grid.jsonl``'s rows, then the curve rows of ``curves.jsonl`` that no grid row already covers."""
-    rows = load_rows(out / "grid.jsonl")
+    rows = [r for r in load_rows(out / "grid.jsonl") if _grid_row(r)]
     have = {row_key(r) for r in rows}
     return rows + [r for r in curve_grid_rows(out / "curves.jsonl") if row_key(r) not in have]
 
@@ -533,6 +551,14 @@ def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
             lines.append(f"| {r['task']} | {r['train_range']} | {r['demos']} | {r['train_steps']:,} | {r['method']} | "
                          f"{r['success']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}] | "
                          f"{f'{ref['success']:.2f}' if ref else '–'} |")
+    autocast = [c for c in curves if c["method"] in METHODS and c.get("train_steps") == c["step"]
+                and not _grid_row(c)]
+    if autocast:
+        lines += ["", "Not counted: grid methods' rows trained under bfloat16 autocast (the CPU presets' `use_amp` "
+                  "on a CPU with bfloat16 arithmetic), where the grid trains in float32 on every machine "
+                  "(`run_grid.HEP_PRECISION`): " + "; ".join(
+                      f"{c['method']} on {c['task']} @{c['demos']}, seed {c['seed']}, {c['train_steps']:,} steps: "
+                      f"{c['success']:.2f} (rev {c['rev']})" for c in autocast) + "."]
     wall = sum(float(r["wall_s"]) for r in rows)
     lines += ["", f"{len(rows)} rows, total train+eval wall time {wall / 60:.1f} min."]
     (out / "grid.md").write_text("\n".join(lines) + "\n")

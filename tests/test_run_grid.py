@@ -100,8 +100,8 @@ def test_dp3_rows_crop_to_the_suite_box():
     assert run_grid.method_args("dp3", sim_preset, "pick_lift") == run_grid.DP3  # HEP's box, which DP3Config shares
     mw = run_grid.method_args("dp3", mw_preset, "push-v3")
     assert "--policy.workspace_min=[-0.35,0.35,-0.02]" in mw and "--policy.workspace_max=[0.35,1.05,0.5]" in mw
-    assert run_grid.method_args("hep_no_ft", sim_preset, "pick_lift") == [f"--config_path={sim_preset}",
-                                                                          "--policy.use_frame_transfer=false"]
+    assert run_grid.method_args("hep_no_ft", sim_preset, "pick_lift") == [
+        f"--config_path={sim_preset}", "--policy.use_amp=false", "--policy.use_frame_transfer=false"]
 
 
 def test_the_keypose_yaw_method_runs_where_its_yaw_is_a_direction_across_the_scene(tmp_path, capsys):
@@ -114,7 +114,8 @@ def test_the_keypose_yaw_method_runs_where_its_yaw_is_a_direction_across_the_sce
     preset = preset_path(run_grid.SUITES["sim"].preset)
     for task in ("slide_block", "open_drawer"):
         assert run_grid.method_args("hep_keypose_yaw", preset, task) == [
-            f"--config_path={preset}", "--policy.keypose_yaw_loss_weight=0.2", "--policy.keypose_yaw_symmetry=2"]
+            f"--config_path={preset}", "--policy.use_amp=false", "--policy.keypose_yaw_loss_weight=0.2",
+            "--policy.keypose_yaw_symmetry=2"]
     for task, m in (("stack_blocks", 4), ("pick_lift", 4), ("reach_target", 0)):
         with pytest.raises(ValueError, match=f"not run on '{task}', whose keyframe yaw symmetry {m} is not one"):
             run_grid.method_args("hep_keypose_yaw", preset, task)
@@ -209,6 +210,29 @@ def test_the_newest_commits_curve_is_the_grid_row(tmp_path):
     rows = {r["task"]: r for r in run_grid.curve_grid_rows(tmp_path / "curves.jsonl")}
     assert rows["reach_target"]["success"] == 0.9
     assert rows["pick_lift"]["success"] == 0.4
+
+
+def test_grid_rows_train_in_float32_and_autocast_rows_are_listed_not_counted(tmp_path):
+    """Every HEP method trains with the presets' autocast off (on any machine); a grid method's row trained under
+    bfloat16 autocast (``use_amp``, read off its checkpoint's config) is no grid row, even the newest, and the report
+    lists it as not counted."""
+    for method in run_grid.HEP_METHODS:
+        if method != "hep_keypose_yaw":
+            assert "--policy.use_amp=false" in run_grid.method_args(method, Path("p.json"), "pick_lift")
+    for saved, expected in (({"use_amp": True}, True), ({"use_amp": False}, False), ({}, False)):
+        (tmp_path / "config.json").write_text(json.dumps({"type": "hep", **saved}))
+        assert run_grid.trained_with_autocast(tmp_path) is expected
+    (tmp_path / "grid.jsonl").write_text(json.dumps({**row("pick_lift", "hep", 10, 0.7, steps=2000), "use_amp": True}))
+    (tmp_path / "curves.jsonl").write_text("\n".join(json.dumps(r) for r in (
+        {**curve("reach_target", "hep", 2000, 0.9, 1900.0), "use_amp": False},
+        {**curve("reach_target", "hep", 2000, 0.5, 1900.0), "use_amp": True, "rev": "fff"},  # later, under autocast
+        curve("slide_block", "hep", 2000, 0.6, 1900.0))))  # no field: float32 (older rows, CPUs without bfloat16)
+    rows = run_grid.all_rows(tmp_path)
+    assert sorted((r["task"], r["success"]) for r in rows) == [("reach_target", 0.9), ("slide_block", 0.6)]
+    run_grid.report(tmp_path, rows, run_grid.load_rows(tmp_path / "curves.jsonl"))
+    md = (tmp_path / "grid.md").read_text()
+    assert ("Not counted: grid methods' rows trained under bfloat16 autocast" in md
+            and "hep on reach_target @10, seed 0, 2,000 steps: 0.50 (rev fff)." in md)
 
 
 def test_write_summary_replaces_only_its_block(tmp_path):
