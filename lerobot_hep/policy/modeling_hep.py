@@ -425,6 +425,11 @@ class HEPModel(nn.Module):
         return (self.workspace_max - self.workspace_min) / self.config.grid_size
 
     def train(self, mode: bool = True) -> HEPModel:
+        if all(module.training == mode for module in self.modules()):
+            # escnn expands every filter anew on each train(False), in eval mode already too: new buffers, which
+            # would also throw away the denoiser's frozen graph (a chunk traced again: about 0.8 s on a CPU), so a
+            # policy.eval() before each chunk (a robot loop) costs nothing
+            return self
         super().train(mode)  # escnn (re)builds its eval-mode filter buffers here
         self._persist_saved_buffers_only()
         return self

@@ -185,6 +185,34 @@ def test_sampling_gives_the_training_path_actions(closed_loop_run):
     assert relative_error(fast, slow.detach()) < 1e-4
 
 
+def test_eval_on_a_model_in_eval_mode_keeps_its_frozen_denoiser_graph():
+    """escnn expands its filters anew on every ``train(False)``, which would invalidate the denoiser's frozen graph:
+    ``eval()`` on a model already in eval mode changes nothing; a real train/eval switch still rebuilds it, with the
+    same chunk."""
+    torch.manual_seed(0)
+    model = HEPPolicy(make_config()).model.eval()
+    cloud, states = block_scenes(seeds=(0,))
+    noise = torch.randn(1, 18, 10, generator=torch.Generator().manual_seed(1))
+
+    def chunk():
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return model.generate(cloud, states, noise=noise)[0]
+
+    first = chunk()
+    graphs = dict(model.denoiser._graphs)
+    assert graphs and all(m.training is False for m in model.modules())
+    model.eval()
+    torch.testing.assert_close(chunk(), first, rtol=0, atol=0)
+    assert model.denoiser._graphs == graphs  # the same graph objects: nothing traced again
+    model.train()
+    assert all(m.training for m in model.modules())
+    model.eval()
+    torch.testing.assert_close(chunk(), first, rtol=0, atol=1e-6)
+    assert model.denoiser._graphs.keys() == graphs.keys() and all(
+        model.denoiser._graphs[k] is not graphs[k] for k in graphs)  # rebuilt after the switch
+
+
 def test_a_batch_plans_each_scene_as_it_would_alone(closed_loop_run, monkeypatch):
     """lerobot-eval plans its parallel envs as one batch: each scene's chunk and keypose are those of the scene
     alone (deterministic DDIM sampler, the same initial noise), to float rounding. Voxels hold every point here: an
