@@ -35,7 +35,7 @@ autocast where the preset's ``use_amp`` holds on this CPU), its high level alone
 setting, this resolves a few percent that separate processes on a shared machine scatter.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_policy.py --clock cpu --pairs 6 \
-        --variant yaw4='keypose_yaw_symmetry=4' --variant yaw4_c8high='keypose_yaw_symmetry=4 high_group_order=8'
+        --variant yaw4='keypose_yaw_symmetry=4' --variant yaw4_c8='keypose_yaw_symmetry=4 group_order=8'
 """
 
 from __future__ import annotations

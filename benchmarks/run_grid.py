@@ -120,8 +120,9 @@ def keypose_yaw_symmetry(task: str) -> int:
 
 # The keyframe-yaw symmetries whose yaw the CPU preset's high level learns: a direction across the scene
 # (slide_block's push, open_drawer's pull; m = 2). The sides of a 4.5 cm cube or button (m = 4) stay at chance in
-# training (stack_blocks: benchmarks/results/diagnose/README.md, "The cubes' yaw"), so there hep_keypose_yaw leaves
-# its yaw head off, as the README advises, and trains as hep.
+# training on the preset's C4 networks; on C8 the yaw was learned and stack_blocks scored as plain HEP did
+# (benchmarks/results/diagnose/README.md, "The cubes' yaw"), so there hep_keypose_yaw leaves its yaw head off, as
+# the README advises, and trains as hep.
 YAW_HEAD_SYMMETRIES = (2,)
 
 

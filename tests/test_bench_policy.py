@@ -16,8 +16,8 @@ spec.loader.exec_module(bench_policy)
 
 
 def test_a_variant_is_a_name_and_json_settings():
-    assert bench_policy.parse_settings_variant("c8_high=high_group_order=8 keypose_yaw_symmetry=4") == (
-        "c8_high", {"high_group_order": 8, "keypose_yaw_symmetry": 4})
+    assert bench_policy.parse_settings_variant("c8_yaw=group_order=8 keypose_yaw_symmetry=4") == (
+        "c8_yaw", {"group_order": 8, "keypose_yaw_symmetry": 4})
     assert bench_policy.parse_settings_variant('ddim=noise_scheduler_type="DDIM" unet_widths=[4,8,8]') == (
         "ddim", {"noise_scheduler_type": "DDIM", "unet_widths": [4, 8, 8]})
     for bad in ("c8", "c8=", "c8=group_order", "=group_order=8", "c8=group_order="):
@@ -30,8 +30,8 @@ def test_a_variant_is_a_name_and_json_settings():
 def test_a_setting_hep_config_refuses_is_named_with_its_variant():
     with pytest.raises(SystemExit, match="variant typo: .*group_ordr"):
         bench_policy.compare_variants({"typo": {"group_ordr": 8}}, rounds=1, batch=2, repeats=1, device="cpu")
-    with pytest.raises(SystemExit, match="variant c6_high: high_group_order must be 0"):
-        bench_policy.compare_variants({"c6_high": {"high_group_order": 6}}, rounds=1, batch=2, repeats=1, device="cpu")
+    with pytest.raises(SystemExit, match="variant c0: group_order must be >= 1"):
+        bench_policy.compare_variants({"c0": {"group_order": 0}}, rounds=1, batch=2, repeats=1, device="cpu")
 
 
 def test_the_timers_train_and_plan_the_variants_model(monkeypatch):
@@ -39,11 +39,11 @@ def test_the_timers_train_and_plan_the_variants_model(monkeypatch):
     second plan with no step between does not switch the model back to training or re-expand its filters."""
     from lerobot_hep.policy.modeling_hep import HEPModel
 
-    config = bench_policy.hep_config("cpu", "cpu", high_group_order=8, keypose_yaw_symmetry=4, num_points=256,
+    config = bench_policy.hep_config("cpu", "cpu", group_order=8, keypose_yaw_symmetry=4, num_points=256,
                                      use_amp=False)
     torch.manual_seed(0)
     model = HEPModel(config)
-    assert model.high_encoder.gspace.fibergroup.order() == 8
+    assert model.high_encoder.gspace.fibergroup.order() == 8  # the variant's own model
     timers = bench_policy.hep_timers(model, config, "cpu", batch=2)
     assert set(timers) == {"train_ms_per_sample", "keypose_ms", "chunk_ms"} and timers["train_ms_per_sample"][1] == 2
     before = [p.detach().clone() for p in model.parameters()]

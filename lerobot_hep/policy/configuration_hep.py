@@ -118,7 +118,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     grid_size: int = 64  # voxels per axis of the workspace grid
     max_points_per_voxel: int = 6  # points kept per voxel by the stacked-voxel encoder (random subset)
     group_order: int = 8  # order N of the cyclic group C_N of rotations about z (escnn rot2dOnR3)
-    high_group_order: int = 0  # C_N of the high level alone, a multiple of group_order (0: group_order)
     voxel_feature_fields: int = 8  # regular fields produced per voxel by the stacked-voxel encoder
     pointnet_hidden_fields: int = 16  # regular fields in the hidden layer of the per-voxel PointNet
     unet_widths: tuple[int, ...] = (8, 16, 32)  # regular fields per U-Net level (one 2x downsampling per level)
@@ -235,13 +234,13 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"keypose_yaw_symmetry must be >= 0 (0: off), got {self.keypose_yaw_symmetry}")
         if self.keypose_yaw_symmetry and self.action_layout != "pose10":
             raise ValueError(f"keypose_yaw_symmetry needs the pose10 layout (a rotation), got {self.action_layout!r}")
-        m, n = self.keypose_yaw_symmetry, self.effective_high_group_order
+        m, n = self.keypose_yaw_symmetry, self.effective_group_order
         if m and n > 1 and m % n == 0:
             # the head's frequency-m vector does not turn under C_n's rotations (2 pi m / n is a whole turn)
             logging.warning(f"keypose_yaw_symmetry={m} on C{n}: the yaw head's frequency-{m} vector is invariant under "
                             f"the networks' {360 // n}-degree turns; on stack_blocks (m = 4) such a yaw stayed at "
                             "chance on C4 and was learned on C8 (benchmarks/results/diagnose/README.md): a "
-                            f"group_order (or high_group_order) that does not divide {m}, e.g. {2 * m}, turns it")
+                            f"group_order that does not divide {m}, e.g. {2 * m}, turns it")
         if self.augment_shift_voxels < 0:
             raise ValueError(f"augment_shift_voxels must be >= 0, got {self.augment_shift_voxels}")
         if self.ema_power <= 0 or not 0 <= self.ema_max_decay < 1:
@@ -250,12 +249,6 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             )
         if self.group_order < 1:
             raise ValueError(f"group_order must be >= 1 (the order of C_N), got {self.group_order}")
-        if self.high_group_order < 0 or self.high_group_order % self.group_order:
-            # the policy is equivariant under the rotations both levels share: all of C_group_order only if the high
-            # level's group contains it
-            raise ValueError(f"high_group_order must be 0 (group_order) or a multiple of group_order="
-                             f"{self.group_order}, so the policy stays C{self.group_order}-equivariant; "
-                             f"got {self.high_group_order}")
         for name in ("grid_size", "local_grid_size"):
             widths = self.unet_widths if name == "grid_size" else self.local_encoder_widths
             size, levels = getattr(self, name), len(widths)
@@ -273,23 +266,12 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
 
     @property
     def effective_group_order(self) -> int:
-        """Group the low level is built on, and the policy's: C_N, or C1 for the no-equivariance ablation."""
+        """Group the networks are built on: C_N, or C1 for the no-equivariance ablation."""
         return self.group_order if self.use_equivariance else 1
 
-    @property
-    def high_level_group_order(self) -> int:
-        """Order of the high level's group: ``high_group_order``, or ``group_order`` where that is 0."""
-        return self.high_group_order or self.group_order
-
-    @property
-    def effective_high_group_order(self) -> int:
-        """Group the high level is built on: C_high_level_group_order, or C1 for the no-equivariance ablation."""
-        return self.high_level_group_order if self.use_equivariance else 1
-
-    def field_count(self, fields: int, group_order: int | None = None) -> int:
-        """Regular fields of a group of that order (default ``group_order``); without equivariance the same channel
-        budget in trivial fields."""
-        return fields if self.use_equivariance else fields * (group_order or self.group_order)
+    def field_count(self, fields: int) -> int:
+        """Regular fields for the chosen group; without equivariance the same channel budget in trivial fields."""
+        return fields if self.use_equivariance else fields * self.group_order
 
     @property
     def keypose_resolution(self) -> float:

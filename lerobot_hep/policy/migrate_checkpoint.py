@@ -29,6 +29,7 @@ REMOVED_FIELDS: dict[str, tuple[bool | float, str]] = {
     "keypose_reached_radius": (0.0, "ba6d800"),
     "low_level_keypose_noise": (0.0, "6835e6d"),
     "low_level_state_yaw_noise": (0.0, "6a849d6"),
+    "high_group_order": (0, "99753ca"),
 }
 
 

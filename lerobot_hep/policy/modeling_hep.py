@@ -8,7 +8,6 @@ Every stage is T(3) x SO(2) equivariant (rotations about the workspace's vertica
 
 from __future__ import annotations
 
-import functools
 from collections import deque
 from pathlib import Path
 from typing import NamedTuple
@@ -353,29 +352,21 @@ class HEPModel(nn.Module):
         super().__init__()
         self.config = config
         n, fields = config.effective_group_order, config.field_count
-        # the high level may run on a larger group than the low level (high_group_order), with fields of that group
-        n_high = config.effective_high_group_order
-        high_fields = functools.partial(config.field_count, group_order=config.high_level_group_order)
         self.register_buffer("workspace_min", torch.tensor(config.workspace_min, dtype=torch.float32), persistent=False)
         self.register_buffer("workspace_max", torch.tensor(config.workspace_max, dtype=torch.float32), persistent=False)
         ws_extent = self.workspace_max - self.workspace_min
-
-        def stacked_voxels(extent, grid, group_order, fields, extra=3):
-            # The paper uses the same stacked-voxel architecture (separate weights) for both levels.
-            return StackedVoxelEncoder(
-                group_order=group_order,
-                out_fields=fields(config.voxel_feature_fields),
-                hidden_fields=fields(config.pointnet_hidden_fields),
-                extra_channels=extra,
-                voxel_size=tuple((extent / grid).tolist()),
-                stacked=config.use_stacked_voxels,
-            )
-
+        # The paper uses the same stacked-voxel architecture (separate weights) for both levels.
+        stacked_voxels = lambda extent, grid, extra=3: StackedVoxelEncoder(  # noqa: E731
+            group_order=n,
+            out_fields=fields(config.voxel_feature_fields),
+            hidden_fields=fields(config.pointnet_hidden_fields),
+            extra_channels=extra,
+            voxel_size=tuple((extent / grid).tolist()),
+            stacked=config.use_stacked_voxels,
+        )
         # rgb, and with keypose_gripper_input the gripper opening
-        high_extra = 3 + int(config.keypose_gripper_input)
-        self.high_encoder = stacked_voxels(ws_extent, config.grid_size, n_high, high_fields, high_extra)
-        high_widths = tuple(map(high_fields, config.unet_widths))
-        self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=high_widths)
+        self.high_encoder = stacked_voxels(ws_extent, config.grid_size, 3 + int(config.keypose_gripper_input))
+        self.high_unet = EquivariantUNet3D(self.high_encoder.out_type, widths=tuple(map(fields, config.unet_widths)))
         # beyond the paper: the keypose's yaw, read from the same features (keypose_yaw.py)
         m = config.keypose_yaw_symmetry
         self.keypose_yaw_head = KeyposeYawHead(self.high_unet.out_type, m) if m else None
@@ -383,7 +374,7 @@ class HEPModel(nn.Module):
         low_extent = torch.full((3,), config.local_window) if config.use_frame_transfer else ws_extent
         self.register_buffer("local_min", -low_extent / 2, persistent=False)
         self.register_buffer("local_max", low_extent / 2, persistent=False)
-        self.low_encoder = stacked_voxels(low_extent, config.local_grid_size, n, fields)
+        self.low_encoder = stacked_voxels(low_extent, config.local_grid_size)
         self.low_grid_encoder = EquivariantGridEncoder(
             self.low_encoder.out_type,
             widths=tuple(map(fields, config.local_encoder_widths)),
@@ -513,7 +504,7 @@ class HEPModel(nn.Module):
             keypose = self.keypose(logits)
         else:
             center = self.workspace_center
-            yaw, shift = ensemble_placements(c.keypose_ensemble, c.high_level_group_order, self.voxel_size)
+            yaw, shift = ensemble_placements(c.keypose_ensemble, c.group_order, self.voxel_size)
             placed = place_copies(cloud, center, yaw.to(cloud.dtype), shift.to(cloud.dtype))
             placed_states = None if states is None else states.repeat_interleave(c.keypose_ensemble, 0)
             keyposes = return_keyposes(self.keypose(self.keypose_logits(placed, placed_states)), center, yaw, shift)

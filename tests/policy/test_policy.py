@@ -109,31 +109,6 @@ def test_the_keypose_ensemble_keeps_the_quarter_turn_equivariance(closed_loop_ru
     assert relative_error(actions_r, rotate_about_center(actions, 1)) < 1e-4
 
 
-def test_a_c8_high_level_over_a_c4_low_level_keeps_the_quarter_turn_equivariance():
-    """``high_group_order=8`` builds the high level (and its yaw head) on C8 and the low level on C4: the policy is
-    still C4-equivariant, and its high level is the C8 one."""
-    torch.manual_seed(0)
-    policy = HEPPolicy(make_config(high_group_order=8, keypose_yaw_symmetry=4)).eval()
-    model = policy.model
-    assert model.high_encoder.gspace.fibergroup.order() == 8 and model.low_encoder.gspace.fibergroup.order() == 4
-    assert model.high_unet.out_type.gspace.fibergroup.order() == 8
-    assert model.high_encoder.out_type.size == 8 * SMALL["voxel_feature_fields"]  # C8 regular fields: 8 channels
-    # random weights in the equivariant bases (the keypose head starts at zero, every argmax tied); loading them
-    # re-expands the eval-mode filters
-    generator = torch.Generator().manual_seed(0)
-    perturbed = {k: p + 0.1 * torch.randn(p.shape, generator=generator) for k, p in model.named_parameters()}
-    model.load_state_dict({**model.state_dict(), **perturbed})
-    cloud, states = block_scenes()
-    assert_unique_argmax(policy, cloud)
-    noise = torch.randn(2, 18, 10, generator=torch.Generator().manual_seed(1))
-    actions, keypose = run(policy, cloud, states, noise)
-    actions_r, keypose_r = run(policy, rotate_about_center(cloud, 1), rotate_about_center(states, 1),
-                               POSE10.rotate_z(noise, math.pi / 2))
-    k = torch.cat([keypose, torch.zeros(2, 7)], -1).unsqueeze(1)
-    assert relative_error(keypose_r, rotate_about_center(k, 1)[:, 0, :3]) < 1e-5
-    assert relative_error(actions_r, rotate_about_center(actions, 1)) < 1e-4
-
-
 def test_low_level_is_translation_equivariant_and_the_keypose_follows_shifts(closed_loop_run):
     """Shifting the scene shifts the actions exactly once the keypose is shifted (Frame Transfer), and moves the
     high level's keypose by the shift to within one voxel.
@@ -336,8 +311,7 @@ def test_the_config_records_the_pause_threshold_training_chose(dataset):
     assert len(set(fixed._keyframe_table().distinct_counts)) == 2 and fixed.config.keyframe_still_tolerance == 0.021
 
 
-@pytest.mark.parametrize("overrides", [{}, {"keypose_yaw_symmetry": 2}, {"high_group_order": 8}],
-                         ids=["paper", "keypose_yaw", "c8_high_level"])
+@pytest.mark.parametrize("overrides", [{}, {"keypose_yaw_symmetry": 2}], ids=["paper", "keypose_yaw"])
 def test_save_load_reproduces_actions(tmp_path, dataset, overrides):
     from lerobot.policies.factory import make_pre_post_processors
 

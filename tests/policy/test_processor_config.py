@@ -107,10 +107,6 @@ def test_config_defaults_and_checks():
         config(control_mode="sometimes")
     with pytest.raises(ValueError, match="group_order"):
         config(group_order=0)
-    assert c.high_level_group_order == 8 and config(group_order=4, high_group_order=8).high_level_group_order == 8
-    for bad in (6, -4):  # not a multiple of C4: the levels would share only some of C4's turns
-        with pytest.raises(ValueError, match="high_group_order must be 0 .* a multiple of group_order=4"):
-            config(group_order=4, high_group_order=bad)
 
 
 def test_bfloat16_autocast_only_where_the_cpu_has_bfloat16_arithmetic(monkeypatch, caplog):
@@ -131,17 +127,13 @@ def test_bfloat16_autocast_only_where_the_cpu_has_bfloat16_arithmetic(monkeypatc
 
 def test_a_yaw_symmetry_the_group_cannot_turn_is_warned_about(caplog):
     """The frequency-m yaw vector is invariant under C_N where N divides m: the config warns, naming a group that
-    turns it (2m); where it turns (m = 2 on C4, m = 4 on C8, also on a C8 high level over C4) or without
-    equivariance, no warning."""
+    turns it (2m); where it turns (m = 2 on C4, m = 4 on C8) or without equivariance, no warning."""
     for m, n, equivariant, warned in ((4, 4, True, True), (2, 2, True, True), (4, 2, True, True),
                                       (2, 4, True, False), (4, 8, True, False), (4, 4, False, False)):
         caplog.clear()
         config(keypose_yaw_symmetry=m, group_order=n, use_equivariance=equivariant)
         assert (f"keypose_yaw_symmetry={m} on C{n}" in caplog.text) is warned, (m, n, equivariant)
         assert (f"e.g. {2 * m}, turns it" in caplog.text) is warned
-    caplog.clear()  # the yaw head is the high level's: its group decides (high_group_order)
-    config(keypose_yaw_symmetry=4, group_order=4, high_group_order=8)
-    assert "keypose_yaw_symmetry" not in caplog.text
 
 
 @pytest.mark.parametrize(
