@@ -382,11 +382,12 @@ def _success_table(rows: list[dict]) -> list[str]:
                          + (f" ({STAND_IN}'s)" if stand_in else ""))
         for d in demos:
             vals = [a["success"] for t in tasks if (a := _cell(agg, t, m, d)[0])]
-            cells.append(f"{sum(vals) / len(vals):.2f}" if len(vals) == len(tasks) else "–")
+            # three decimals: a mean of six two-decimal rates, read against targets such as 0.85
+            cells.append(f"{sum(vals) / len(vals):.3f}" if len(vals) == len(tasks) else "–")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     for name, success in PUBLISHED.get(suite.name, {}).items():
         cells = [f"{success[t]:.2f}" if d == PUBLISHED_DEMOS and t in success else "–" for t, d in cols]
-        cells += [f"{sum(success[t] for t in tasks) / len(tasks):.2f}" if d == PUBLISHED_DEMOS else "–" for d in demos]
+        cells += [f"{sum(success[t] for t in tasks) / len(tasks):.3f}" if d == PUBLISHED_DEMOS else "–" for d in demos]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if stood_in:
         lines += ["", f"({STAND_IN}'s): the method does not apply to that task and trains there exactly as {STAND_IN}, "
@@ -475,7 +476,7 @@ def summary(rows: list[dict]) -> list[str]:
                 if all(stand_in for _, _, stand_in in vals):  # no row of its own (or none at all)
                     continue
                 seeds = [a["n_rows"] for _, a, stand_in in vals if not stand_in]
-                mean = (f" (mean {sum(a['success'] for _, a, _ in vals) / len(vals):.2f})" if len(vals) == len(tasks)
+                mean = (f" (mean {sum(a['success'] for _, a, _ in vals) / len(vals):.3f})" if len(vals) == len(tasks)
                         else f" ({len(vals)} of {len(tasks)} tasks)")
                 parts.append(f"{m} " + ", ".join(f"{t} {a['success']:.2f}" + (f" ({STAND_IN}'s)" if stand_in else "")
                                                  for t, a, stand_in in vals) + mean

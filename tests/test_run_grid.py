@@ -46,13 +46,13 @@ def test_report_tables_means_and_generalization(tmp_path):
     ur5e, rest = md.split("## UR5e suite")[1].split("## Meta-World")
     metaworld, general = rest.split("## Generalization")
     hep = next(line for line in ur5e.splitlines() if line.startswith("| hep |"))
-    assert "0.80 [0.70, 0.90]" in hep and hep.rstrip(" |").endswith("0.70")  # mean over the suite's six tasks
+    assert "0.80 [0.70, 0.90]" in hep and hep.rstrip(" |").endswith("0.700")  # mean over the suite's six tasks
     diffusion = next(line for line in ur5e.splitlines() if line.startswith("| diffusion |"))
     assert diffusion.rstrip(" |").endswith("–")  # two of six tasks: no mean
     assert "push-v3" not in ur5e and "reach_target" not in metaworld  # each suite has its own table and mean
     assert next(line for line in metaworld.splitlines() if line.startswith("| hep |")).rstrip(" |").endswith("–")
     # DP3's published numbers under their own protocol, over every task they cover
-    assert "| DP3 (published) | 0.51 | 0.24 | 1.00 | 1.00 | 0.99 | 0.75 |" in metaworld  # push-v3 first: it has rows
+    assert "| DP3 (published) | 0.51 | 0.24 | 1.00 | 1.00 | 0.99 | 0.748 |" in metaworld  # push-v3 first: it has rows
     assert "drawer-open-v3 @10" in metaworld and "top-5" in metaworld
     assert "| reach_target | yaw0:90 | 10 | 400 | hep | 0.50 [0.40, 0.60] | 0.80 |" in general
     assert f"{len(rows)} rows" in md
@@ -145,11 +145,11 @@ def test_hep_s_rows_stand_in_where_the_keypose_yaw_method_does_not_apply(tmp_pat
     for t in ("reach_target", "stack_blocks"):
         assert cells[1 + UR5E_TASKS.index(t)] == f"{hep[t]:.2f} [{hep[t] - 0.1:.2f}, {hep[t] + 0.1:.2f}] (hep's)"
     mean = (sum(yaw.values()) + sum(v for t, v in hep.items() if t not in yaw)) / 6
-    assert cells[-1] == f"{mean:.2f}"
+    assert cells[-1] == f"{mean:.3f}"
     assert "(hep's): the method does not apply" in md
     assert "Not counted, run before this rule: hep_keypose_yaw on stack_blocks @10: 0.10, 1 seed." in md
     text = run_grid.summary(rows)[0]
-    assert f"reach_target {hep['reach_target']:.2f} (hep's)" in text and f"(mean {mean:.2f})" in text
+    assert f"reach_target {hep['reach_target']:.2f} (hep's)" in text and f"(mean {mean:.3f})" in text
     two_hep_seeds = rows + [row("reach_target", "hep", 10, hep["reach_target"], seed=1)]
     assert ", 2 seeds" not in run_grid.summary(two_hep_seeds)[0].split("hep_keypose_yaw")[1]  # hep's seeds, not its
     without_a_task = [r for r in rows if (r["task"], r["method"]) != ("slide_block", "hep_keypose_yaw")]
