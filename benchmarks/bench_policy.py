@@ -265,18 +265,14 @@ def hep_timers(model, config: HEPConfig, device: str, batch: int) -> dict:
     cloud = random_cloud(1, config.num_points, config, device)
     states = torch.zeros(1, config.n_state_history, 10, device=device)
 
-    def planning():
-        if model.training:  # only after a training step: eval() re-expands escnn's filters, which retraces the graph
-            model.eval()
-
     @torch.no_grad()
     def keypose():
-        planning()
+        model.eval()  # after a training step; else a no-op (HEPModel.train)
         model.keypose(model.keypose_logits(cloud, states))
 
     @torch.no_grad()
     def chunk():
-        planning()
+        model.eval()
         model.generate(cloud, states)
 
     return {"train_ms_per_sample": (lambda: step(amp=config.use_amp), batch), "keypose_ms": (keypose, 1),

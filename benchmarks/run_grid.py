@@ -237,6 +237,11 @@ def trained_with_autocast(checkpoint: Path) -> bool:
     return bool(json.loads((checkpoint / "config.json").read_text()).get("use_amp", False))
 
 
+def _curve_end(r: dict) -> bool:
+    """A learning-curve row that can be a grid row: a grid method evaluated at the end of its schedule."""
+    return r["method"] in METHODS and r.get("train_steps") == r["step"]
+
+
 def _grid_row(r: dict) -> bool:
     """A row trained in float32 (``use_amp`` false or absent: before the CPU presets' autocast, or on a CPU without
     bfloat16 arithmetic), as the grid trains (``HEP_PRECISION``)."""
@@ -262,7 +267,7 @@ def curve_grid_rows(path: Path) -> list[dict]:
     here, the later row in the file."""
     rows: dict[tuple, dict] = {}
     for r in load_rows(path):
-        if r["method"] in METHODS and r.get("train_steps") == r["step"] and _grid_row(r):
+        if _curve_end(r) and _grid_row(r):
             r = {**r, "wall_s": round(r["train_wall_s"] + r["eval_wall_s"], 1), "train_range": "full"}
             key = row_key(r)
             if key not in rows or commit_time(r.get("rev")) >= commit_time(rows[key].get("rev")):
@@ -553,8 +558,7 @@ def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
             lines.append(f"| {r['task']} | {r['train_range']} | {r['demos']} | {r['train_steps']:,} | {r['method']} | "
                          f"{r['success']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}] | "
                          f"{f'{ref['success']:.2f}' if ref else '–'} |")
-    autocast = [c for c in curves if c["method"] in METHODS and c.get("train_steps") == c["step"]
-                and not _grid_row(c)]
+    autocast = [c for c in curves if _curve_end(c) and not _grid_row(c)]
     if autocast:
         lines += ["", "Not counted: grid methods' rows trained under bfloat16 autocast (the CPU presets' `use_amp` "
                   "on a CPU with bfloat16 arithmetic), where the grid trains in float32 on every machine "

@@ -34,9 +34,9 @@ def test_a_setting_hep_config_refuses_is_named_with_its_variant():
         bench_policy.compare_variants({"c0": {"group_order": 0}}, rounds=1, batch=2, repeats=1, device="cpu")
 
 
-def test_the_timers_train_and_plan_the_variants_model(monkeypatch):
-    """One training step changes the variant's weights; planning afterwards gives a chunk of the config's shape, and a
-    second plan with no step between does not switch the model back to training or re-expand its filters."""
+def test_the_timers_train_and_plan_the_variants_model():
+    """One training step changes the variant's weights; planning afterwards runs in eval mode and traces the
+    denoiser once: a second chunk with no step between reuses that graph."""
     from lerobot_hep.policy.modeling_hep import HEPModel
 
     config = bench_policy.hep_config("cpu", "cpu", group_order=8, keypose_yaw_symmetry=4, num_points=256,
@@ -51,8 +51,7 @@ def test_the_timers_train_and_plan_the_variants_model(monkeypatch):
     assert model.training and any(not torch.equal(a, p) for a, p in zip(before, model.parameters(), strict=True))
     timers["chunk_ms"][0]()
     assert not model.training
-    calls = []
-    monkeypatch.setattr(model, "eval", lambda: calls.append(1) or model)
+    graphs = dict(model.denoiser._graphs)
     timers["keypose_ms"][0]()
     timers["chunk_ms"][0]()
-    assert calls == []  # already in eval mode: not called again
+    assert graphs and model.denoiser._graphs == graphs  # not traced again
