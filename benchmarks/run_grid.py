@@ -82,9 +82,9 @@ HEP_METHODS = {
     "hep_keypose_yaw": ["--policy.keypose_yaw_loss_weight=0.2"],
 }
 # The grid trains HEP in float32 on every machine. The CPU presets turn bfloat16 autocast on where the CPU has
-# bfloat16 arithmetic (and only there), and at the grid's equal steps it learned less: each of the five grid rows
-# trained under it scored below the float32 rows of its task and method (README, "Why the presets use bfloat16").
-# So a row would depend on the machine it ran on; rows trained under autocast are not grid rows (_grid_row).
+# bfloat16 arithmetic (and only there), so a row's precision would depend on the machine it ran on, and at equal
+# steps bfloat16 learned a little less (README, "Why the presets use bfloat16"; the five grid rows trained under it
+# each scored below the float32 rows of their task and method). Rows trained under autocast are not grid rows.
 HEP_PRECISION = ["--policy.use_amp=false"]
 # LeRobot's diffusion policy (observation.state + observation.images.front), smaller than its default for CPU:
 # UNet (64,128,256) instead of (512,1024,2048), ResNet18 from scratch with GroupNorm (no download) on the front
