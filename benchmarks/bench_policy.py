@@ -28,14 +28,16 @@ the pairs in the same minutes where a planning change is measured on a noisy mac
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_policy.py --baseline fb01b45 --clock cpu --no-train --pairs 9
 
-``--variant NAME='KEY=VALUE ...'`` (repeatable) times the CPU preset with those ``HEPConfig`` settings (JSON values)
-against the plain preset in this one process: each config's training step as lerobot-train runs it (bfloat16
-autocast where the preset's ``use_amp`` holds on this CPU), its high level alone and a chunk with its sampler, over
-``--pairs`` rounds in alternating order; it prints the medians and the ratios variant / preset. Where a change is a
-setting, this resolves a few percent that separate processes on a shared machine scatter.
+``--variant NAME='--policy.KEY=VALUE ...'`` (repeatable; the form learning_curve.py's variants take) times the CPU
+preset with those ``HEPConfig`` settings against the plain preset in this one process: each config's training step
+as lerobot-train runs it (bfloat16 autocast where the preset's ``use_amp`` holds on this CPU), its high level alone
+and a chunk with its sampler, over ``--pairs`` rounds in alternating order; it prints the medians and the ratios
+variant / preset. Where a change is a setting, this resolves a few percent that separate processes on a shared
+machine scatter.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_policy.py --clock cpu --pairs 6 \
-        --variant yaw4='keypose_yaw_symmetry=4' --variant yaw4_c8='keypose_yaw_symmetry=4 group_order=8'
+        --variant yaw4='--policy.keypose_yaw_symmetry=4' \
+        --variant yaw4_c8='--policy.keypose_yaw_symmetry=4 --policy.group_order=8'
 """
 
 from __future__ import annotations
@@ -243,18 +245,24 @@ def compare_with_baseline(rev: str, pairs: int, batch: int, repeats: int, device
               f"{base / bf16:.2f}")
 
 
-def parse_settings_variant(spec: str) -> tuple[str, dict]:
-    """``NAME='KEY=VALUE [KEY=VALUE ...]'`` (HEPConfig fields, JSON values) -> ``(NAME, settings)``; SystemExit naming
-    the expected form otherwise."""
-    name, sep, settings = spec.partition("=")
-    fields = [s.partition("=") for s in settings.split()]
-    if not (sep and name and fields and all(key and eq and value for key, eq, value in fields)):
-        raise SystemExit(f"a variant is NAME='KEY=VALUE [KEY=VALUE ...]' (HEPConfig fields), got {spec!r}")
+def variant_settings(spec: str) -> tuple[str, dict]:
+    """``NAME='--policy.KEY=VALUE ...'``, the variant form of learning_curve.py and bench_eval.py (its flags are
+    lerobot-train's) -> ``(NAME, {KEY: the value as HEPConfig parses it})``; SystemExit naming the problem."""
+    import draccus
+
+    from learning_curve import parse_variant  # here, not at import: a --baseline run imports another tree's package
+
+    name, flags = parse_variant(spec)
+    if not all(f.startswith("--policy.") for f in flags):
+        raise SystemExit(f"variant {name}: its flags set HEPConfig fields (--policy.KEY=VALUE), got {flags}")
+    keys = [f.removeprefix("--policy.").partition("=")[0] for f in flags]
     try:
-        return name, {key: json.loads(value) for key, _, value in fields}
-    except json.JSONDecodeError as e:
-        raise SystemExit(f"variant {name}: values are JSON (8, true, [8,16], '\"DDIM\"'), got {settings!r}: "
-                         f"{e}") from None
+        parsed = draccus.parse(config_class=HEPConfig, args=[f.replace("--policy.", "--", 1) for f in flags])
+    except SystemExit:  # argparse has printed why (a field HEPConfig lacks, a value it cannot parse)
+        raise SystemExit(f"variant {name}: HEPConfig refused {' '.join(flags)} (the parser's message above)") from None
+    except draccus.utils.ParsingError as e:  # HEPConfig's own checks, raised from its __post_init__
+        raise SystemExit(f"variant {name}: HEPConfig refused {' '.join(flags)}: {e.__cause__ or e}") from None
+    return name, {key: getattr(parsed, key) for key in keys}
 
 
 def hep_timers(model, config: HEPConfig, device: str, batch: int) -> dict:
@@ -331,9 +339,9 @@ def main() -> None:
                         help="wall time, or this process's CPU time (one thread on a CPU: figures that other "
                              "processes on the machine do not inflate)")
     parser.add_argument("--no-train", action="store_true", help="leave HEP's training step out: planning figures only")
-    parser.add_argument("--variant", action="append", default=[], metavar="NAME='KEY=VALUE ...'",
-                        help="time the CPU preset with these HEPConfig settings (JSON values) against the plain "
-                             "preset, in this process (repeatable); --pairs sets the rounds")
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME='--policy.KEY=VALUE ...'",
+                        help="time the CPU preset with these HEPConfig settings against the plain preset, in this "
+                             "process (repeatable); --pairs sets the rounds")
     parser.add_argument("--hep-cpu-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.clock == "cpu" and (args.device != "cpu" or torch.get_num_threads() != 1):
@@ -346,7 +354,7 @@ def main() -> None:
     if args.variant and args.baseline:
         parser.error("--variant compares settings on this tree, --baseline this tree with another: one at a time")
     if args.variant:
-        medians = compare_variants(dict(map(parse_settings_variant, args.variant)), args.pairs, args.batch,
+        medians = compare_variants(dict(map(variant_settings, args.variant)), args.pairs, args.batch,
                                    args.repeats, args.device)
         if args.json:
             write_figures(args.json, {f"{n}/{k}": v for n, keys in medians.items() for k, v in keys.items()})

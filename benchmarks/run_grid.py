@@ -558,13 +558,14 @@ def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
             lines.append(f"| {r['task']} | {r['train_range']} | {r['demos']} | {r['train_steps']:,} | {r['method']} | "
                          f"{r['success']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}] | "
                          f"{f'{ref['success']:.2f}' if ref else '–'} |")
-    autocast = [c for c in curves if _curve_end(c) and not _grid_row(c)]
+    autocast = [r for r in (*load_rows(out / "grid.jsonl"), *(c for c in curves if _curve_end(c)))
+                if not _grid_row(r)]
     if autocast:
         lines += ["", "Not counted: grid methods' rows trained under bfloat16 autocast (the CPU presets' `use_amp` "
                   "on a CPU with bfloat16 arithmetic), where the grid trains in float32 on every machine "
                   "(`run_grid.HEP_PRECISION`): " + "; ".join(
-                      f"{c['method']} on {c['task']} @{c['demos']}, seed {c['seed']}, {c['train_steps']:,} steps: "
-                      f"{c['success']:.2f} (rev {c['rev']})" for c in autocast) + "."]
+                      f"{r['method']} on {r['task']} @{r['demos']}, seed {r['seed']}, {r['train_steps']:,} steps: "
+                      f"{r['success']:.2f} (rev {r.get('rev', '?')})" for r in autocast) + "."]
     wall = sum(float(r["wall_s"]) for r in rows)
     lines += ["", f"{len(rows)} rows, total train+eval wall time {wall / 60:.1f} min."]
     (out / "grid.md").write_text("\n".join(lines) + "\n")

@@ -15,16 +15,21 @@ bench_policy = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(bench_policy)
 
 
-def test_a_variant_is_a_name_and_json_settings():
-    assert bench_policy.parse_settings_variant("c8_yaw=group_order=8 keypose_yaw_symmetry=4") == (
+def test_a_variant_is_a_name_and_the_flags_learning_curve_takes():
+    pytest.importorskip("matplotlib")  # learning_curve's plots
+    assert bench_policy.variant_settings("c8_yaw=--policy.group_order=8 --policy.keypose_yaw_symmetry=4") == (
         "c8_yaw", {"group_order": 8, "keypose_yaw_symmetry": 4})
-    assert bench_policy.parse_settings_variant('ddim=noise_scheduler_type="DDIM" unet_widths=[4,8,8]') == (
-        "ddim", {"noise_scheduler_type": "DDIM", "unet_widths": [4, 8, 8]})
-    for bad in ("c8", "c8=", "c8=group_order", "=group_order=8", "c8=group_order="):
+    assert bench_policy.variant_settings("ddim=--policy.noise_scheduler_type=DDIM --policy.unet_widths=[4,8,8]") == (
+        "ddim", {"noise_scheduler_type": "DDIM", "unet_widths": (4, 8, 8)})
+    for bad in ("c8", "c8=", "c8=group_order=8", "=--policy.group_order=8"):
         with pytest.raises(SystemExit, match="a variant is NAME="):
-            bench_policy.parse_settings_variant(bad)
-    with pytest.raises(SystemExit, match="variant ddim: values are JSON"):
-        bench_policy.parse_settings_variant("ddim=noise_scheduler_type=DDIM")
+            bench_policy.variant_settings(bad)
+    with pytest.raises(SystemExit, match=r"variant steps: its flags set HEPConfig fields"):
+        bench_policy.variant_settings("steps=--steps=3")
+    with pytest.raises(SystemExit, match=r"variant typo: HEPConfig refused --policy.group_ordr=8"):
+        bench_policy.variant_settings("typo=--policy.group_ordr=8")
+    with pytest.raises(SystemExit, match=r"variant c0: HEPConfig refused --policy.group_order=0: group_order must be"):
+        bench_policy.variant_settings("c0=--policy.group_order=0")
 
 
 def test_a_setting_hep_config_refuses_is_named_with_its_variant():

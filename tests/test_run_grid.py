@@ -232,7 +232,8 @@ def test_grid_rows_train_in_float32_and_autocast_rows_are_listed_not_counted(tmp
     run_grid.report(tmp_path, rows, run_grid.load_rows(tmp_path / "curves.jsonl"))
     md = (tmp_path / "grid.md").read_text()
     assert ("Not counted: grid methods' rows trained under bfloat16 autocast" in md
-            and "hep on reach_target @10, seed 0, 2,000 steps: 0.50 (rev fff)." in md)
+            and "hep on reach_target @10, seed 0, 2,000 steps: 0.50 (rev fff)." in md
+            and "hep on pick_lift @10, seed 0, 2,000 steps: 0.70" in md)  # grid.jsonl's too
 
 
 def test_write_summary_replaces_only_its_block(tmp_path):
