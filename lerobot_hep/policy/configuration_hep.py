@@ -159,6 +159,7 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
     num_inference_steps: int | None = None  # sampling steps; None: num_train_timesteps (DDPM: strided, 10 suffice)
     beta_schedule: str = "squaredcos_cap_v2"  # diffusers beta schedule
     prediction_type: str = "epsilon"  # "epsilon" or "sample"
+    noise_draws_per_sample: int = 1  # noised copies of each training chunk for L_low, on one encoding of its frame
     clip_sample: bool = True  # clip denoised samples to +-clip_sample_range
     clip_sample_range: float = 5.0  # generous: keypose-frame targets far from the keypose exceed 1
 
@@ -258,6 +259,8 @@ class HEPConfig(AdamWWarmupCosinePresets, PreTrainedConfig):
             raise ValueError(f"noise_scheduler_type must be 'DDPM' or 'DDIM', got {self.noise_scheduler_type!r}")
         if self.prediction_type not in ("epsilon", "sample"):
             raise ValueError(f"prediction_type must be 'epsilon' or 'sample', got {self.prediction_type!r}")
+        if self.noise_draws_per_sample < 1:
+            raise ValueError(f"noise_draws_per_sample must be >= 1, got {self.noise_draws_per_sample}")
 
     # --- Derived quantities ------------------------------------------------------------------------------------------
     @property

@@ -613,10 +613,18 @@ class HEPModel(nn.Module):
     def low_level_loss(
         self, cloud: Tensor, states: Tensor, actions: Tensor, keypose: Tensor, keypose_yaw: Tensor | None = None
     ) -> Tensor:
-        """Diffusion loss of the action chunk in the frame of the demonstrated keypose (and yaw; teacher forcing)."""
+        """Diffusion loss of the action chunk in the frame of the demonstrated keypose (and yaw; teacher forcing).
+
+        With ``noise_draws_per_sample = K > 1`` each chunk is noised K times (each its own noise and diffusion step)
+        against one encoding of its frame: K times the denoiser's work, the encoders' once.
+        """
         c = self.config
         obs_features, cond_poses, origin = self.low_level_condition(cloud, states, keypose, keypose_yaw)
         clean = self.to_low_frame(actions, origin)
+        if c.noise_draws_per_sample > 1:
+            clean, cond_poses, obs_features = (
+                x.repeat_interleave(c.noise_draws_per_sample, dim=0) for x in (clean, cond_poses, obs_features)
+            )
         noise = torch.randn_like(clean)
         steps = torch.randint(0, c.num_train_timesteps, (clean.shape[0],), device=clean.device)
         noisy = self.noise_scheduler.add_noise(clean, noise, steps)

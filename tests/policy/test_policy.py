@@ -450,3 +450,27 @@ def test_version_0_1_checkpoints_are_refused_with_their_version():
     state["model.high_unet.down.0.1.regular_running_var"] = torch.ones(4)
     with pytest.raises(ValueError, match=r"written by lerobot-hep 0\.1 .*retrain it"):
         policy.load_state_dict(state)
+
+
+def test_noise_draws_noise_each_chunk_several_times_on_one_encoding():
+    torch.manual_seed(0)
+    draws = 3
+    model = HEPPolicy(make_config(noise_draws_per_sample=draws)).model
+    cloud, states = block_scenes()
+    actions = states[:, -1:].repeat(1, model.config.horizon, 1)
+    keypose = states[:, -1, :3]
+    seen = {}
+    encoder = model.low_grid_encoder.register_forward_hook(lambda m, args, out: seen.update(encoded=out))
+    denoiser = model.denoiser.register_forward_hook(lambda m, args, out: seen.update(args=args))
+    loss = model.low_level_loss(cloud, states, actions, keypose)
+    encoder.remove(), denoiser.remove()
+    noisy, steps, cond_poses, obs_features = seen["args"]
+    assert seen["encoded"].shape[0] == 2 and noisy.shape[0] == obs_features.shape[0] == 2 * draws
+    for rows in (obs_features, cond_poses):  # each chunk's frame, encoded once, read by its `draws` copies
+        assert torch.equal(rows, rows[::draws].repeat_interleave(draws, dim=0))
+    # the copies are noised independently: no two rows of a chunk share their noisy sample
+    per_chunk = noisy.reshape(2, draws, -1)
+    assert (per_chunk[:, :, None] - per_chunk[:, None]).abs().amax(-1).add(torch.eye(draws)).min() > 1e-3
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    with pytest.raises(ValueError, match="noise_draws_per_sample must be >= 1, got 0"):
+        make_config(noise_draws_per_sample=0)
