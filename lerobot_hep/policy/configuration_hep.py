@@ -6,7 +6,8 @@ horizon (18 executed open-loop, 9 closed-loop), DDPM with 100 steps, AdamW at 1e
 (lerobot-train's ``--batch_size``).
 
 Which are this project's (the paper does not state them): C8, 4096 points, the network widths, the AdamW betas,
-gradient clipping, the warm-up + cosine schedule, the keypose head's training (``keypose_logit_scale``,
+gradient clipping, the warm-up + cosine schedule, the noise draws per training chunk (``noise_draws_per_sample``,
+1: docs/design.md), the keypose head's training (``keypose_logit_scale``,
 ``keypose_target_sigma``, ``keypose_gripper_input``;
 ``benchmarks/diagnose_keypose.py`` measures them), the EMA of the weights that plans (``use_ema``, EquiDiff's),
 training-time scene augmentation (``augment_*``, off here, on in the CPU preset; ``benchmarks/learning_curve.py``
