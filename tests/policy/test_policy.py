@@ -463,8 +463,9 @@ def test_noise_draws_noise_each_chunk_several_times_on_one_encoding():
     encoder = model.low_grid_encoder.register_forward_hook(lambda m, args, out: seen.update(encoded=out))
     denoiser = model.denoiser.register_forward_hook(lambda m, args, out: seen.update(args=args))
     loss = model.low_level_loss(cloud, states, actions, keypose)
-    encoder.remove(), denoiser.remove()
-    noisy, steps, cond_poses, obs_features = seen["args"]
+    encoder.remove()
+    denoiser.remove()
+    noisy, _, cond_poses, obs_features = seen["args"]
     assert seen["encoded"].shape[0] == 2 and noisy.shape[0] == obs_features.shape[0] == 2 * draws
     for rows in (obs_features, cond_poses):  # each chunk's frame, encoded once, read by its `draws` copies
         assert torch.equal(rows, rows[::draws].repeat_interleave(draws, dim=0))
