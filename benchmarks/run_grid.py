@@ -320,6 +320,13 @@ def all_rows(out: Path) -> list[dict]:
     return rows + [r for r in curve_grid_rows(out / "curves.jsonl") if row_key(r) not in have]
 
 
+def not_counted_rows(out: Path) -> list[dict]:
+    """The rows :func:`all_rows` leaves out for their precision: ``grid.jsonl``'s and the grid methods' curve ends
+    (``_curve_end``) trained under bfloat16 autocast, which the report lists as not counted."""
+    candidates = (*load_rows(out / "grid.jsonl"), *(r for r in load_rows(out / "curves.jsonl") if _curve_end(r)))
+    return [r for r in candidates if not _grid_row(r)]
+
+
 def _columns(rows: list[dict]) -> tuple[list[str], list[int], list[tuple[str, int]]]:
     """Tasks (in first-seen order), demo counts and the (task, demos) columns that have rows."""
     tasks = list(dict.fromkeys(r["task"] for r in rows))
@@ -512,11 +519,12 @@ def write_summary(readme: Path, rows: list[dict]) -> bool:
     return True
 
 
-def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
+def report(out: Path, rows: list[dict], curves: list[dict] = (), not_counted: list[dict] = ()) -> None:
     """``grid.md``: per suite and training budget a success table, the training minutes and (where baselines have
     learning curves) the equal-training-time view, then the generalization rows; one success-vs-demos plot and one of
     success per method per suite, of its largest budget (``success_vs_demos.png``, ``success_by_method.png`` for the
-    UR5e suite, ``..._<suite>.png`` otherwise). ``curves``: every ``curves.jsonl`` row, for the equal-time view."""
+    UR5e suite, ``..._<suite>.png`` otherwise). ``curves``: every ``curves.jsonl`` row, for the equal-time view;
+    ``not_counted``: :func:`not_counted_rows`, listed at the end."""
     from lerobot_hep.viz.plots import aggregate_success, plot_success_by_method, plot_success_vs_demos
 
     if not rows:
@@ -558,14 +566,12 @@ def report(out: Path, rows: list[dict], curves: list[dict] = ()) -> None:
             lines.append(f"| {r['task']} | {r['train_range']} | {r['demos']} | {r['train_steps']:,} | {r['method']} | "
                          f"{r['success']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}] | "
                          f"{f'{ref['success']:.2f}' if ref else '–'} |")
-    autocast = [r for r in (*load_rows(out / "grid.jsonl"), *(c for c in curves if _curve_end(c)))
-                if not _grid_row(r)]
-    if autocast:
+    if not_counted:
         lines += ["", "Not counted: grid methods' rows trained under bfloat16 autocast (the CPU presets' `use_amp` "
                   "on a CPU with bfloat16 arithmetic), where the grid trains in float32 on every machine "
                   "(`run_grid.HEP_PRECISION`): " + "; ".join(
                       f"{r['method']} on {r['task']} @{r['demos']}, seed {r['seed']}, {r['train_steps']:,} steps: "
-                      f"{r['success']:.2f} (rev {r.get('rev', '?')})" for r in autocast) + "."]
+                      f"{r['success']:.2f} (rev {r.get('rev', '?')})" for r in not_counted) + "."]
     wall = sum(float(r["wall_s"]) for r in rows)
     lines += ["", f"{len(rows)} rows, total train+eval wall time {wall / 60:.1f} min."]
     (out / "grid.md").write_text("\n".join(lines) + "\n")
@@ -623,7 +629,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{tag}: success {row['success']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}] in "
                   f"{row['wall_s']:.0f} s (grid elapsed {(time.time() - start) / 60:.1f} min)", flush=True)
     rows = all_rows(out)
-    report(out, rows, load_rows(out / "curves.jsonl"))
+    report(out, rows, load_rows(out / "curves.jsonl"), not_counted_rows(out))
     if out == (REPO / "benchmarks" / "results").resolve() and write_summary(REPO / "README.md", rows):
         print(f"updated the grid summary in {REPO / 'README.md'}")
 

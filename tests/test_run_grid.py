@@ -229,7 +229,7 @@ def test_grid_rows_train_in_float32_and_autocast_rows_are_listed_not_counted(tmp
         curve("slide_block", "hep", 2000, 0.6, 1900.0))))  # no field: float32 (older rows, CPUs without bfloat16)
     rows = run_grid.all_rows(tmp_path)
     assert sorted((r["task"], r["success"]) for r in rows) == [("reach_target", 0.9), ("slide_block", 0.6)]
-    run_grid.report(tmp_path, rows, run_grid.load_rows(tmp_path / "curves.jsonl"))
+    run_grid.report(tmp_path, rows, run_grid.load_rows(tmp_path / "curves.jsonl"), run_grid.not_counted_rows(tmp_path))
     md = (tmp_path / "grid.md").read_text()
     assert ("Not counted: grid methods' rows trained under bfloat16 autocast" in md
             and "hep on reach_target @10, seed 0, 2,000 steps: 0.50 (rev fff)." in md
